@@ -1,0 +1,1 @@
+"""Subcommands of the ``grindforce`` CLI, one module each (see :mod:`grindforce.cli`)."""

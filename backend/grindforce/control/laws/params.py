@@ -1,0 +1,163 @@
+"""Typed, validated parameters of every law; the ``kind`` tag picks the law.
+
+Gains that act on a force error to give a displacement (P, PI, PI with linear
+feedforward) have units of compliance, mm/N (the thesis' count/dN times 0.3125);
+the scheduled, adaptive and nonlinear laws' gains are dimensionless.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, ClassVar, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from .. import units
+from ..compliance import ExponentialCompliance
+from .base import Controller
+from .linear import PI, ModelReferenceAdaptive, PIGainScheduled, PILinearFeedforward, Proportional
+from .nonlinear import Nonlinear, NonlinearDesign1, NonlinearDesign2, OpenLoop
+
+
+class _LawParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    controller_class: ClassVar[type[Controller]]
+    compliance_gains: ClassVar[tuple[str, ...]] = ()
+    """Fields in mm/N (count/dN in thesis units)."""
+    equations: ClassVar[str] = ""
+
+    def controller_kwargs(self) -> dict:
+        return self.model_dump(exclude={"kind"})
+
+    def build(self, reference, delay: int, model: ExponentialCompliance) -> Controller:
+        """The law's controller for one pass (or a batch, when the kwargs are arrays)."""
+        return self.controller_class(reference, delay, model, **self.controller_kwargs())
+
+    def converted_from_thesis(self):
+        """A copy with the compliance-unit gains converted from count/dN to mm/N."""
+        update = {f: units.gain_from_thesis(getattr(self, f)) for f in self.compliance_gains}
+        return self.model_copy(update=update)
+
+    def converted_to_thesis(self):
+        update = {f: units.gain_to_thesis(getattr(self, f)) for f in self.compliance_gains}
+        return self.model_copy(update=update)
+
+
+_K_PI = units.gain_from_thesis(0.3)
+
+
+class ProportionalParams(_LawParams):
+    """Proportional control, eq. 30."""
+
+    kind: Literal["proportional"] = "proportional"
+    gain: float = Field(_K_PI, gt=0, le=100, description="K, mm/N (thesis count/dN); stable iff K b < 1 near zero force")
+    controller_class: ClassVar = Proportional
+    compliance_gains: ClassVar = ("gain",)
+    equations: ClassVar = "eq. 30-32"
+
+
+class PIParams(_LawParams):
+    """PI control, figure 27, eq. 33."""
+
+    kind: Literal["pi"] = "pi"
+    gain: float = Field(_K_PI, gt=0, le=100, description="K, mm/N (thesis count/dN; the thesis used 0.3)")
+    integral_time: float = Field(20.0, gt=0, le=1e6, description="Ti, ticks (the thesis used 20)")
+    controller_class: ClassVar = PI
+    compliance_gains: ClassVar = ("gain",)
+    equations: ClassVar = "figure 27, eq. 33"
+
+
+class PILinearFFParams(_LawParams):
+    """PI with linear feedforward, section 6.5, figure 33."""
+
+    kind: Literal["pi_linear_ff"] = "pi_linear_ff"
+    gain: float = Field(_K_PI, gt=0, le=100, description="K, mm/N")
+    integral_time: float = Field(20.0, gt=0, le=1e6, description="Ti, ticks")
+    feedforward_compliance: float = Field(
+        0.5, gt=0, le=100, description="R, mm/N: the reciprocal of the average plant stiffness"
+    )
+    controller_class: ClassVar = PILinearFeedforward
+    compliance_gains: ClassVar = ("gain", "feedforward_compliance")
+    equations: ClassVar = "section 6.5, figure 33"
+
+
+class PIGainScheduledParams(_LawParams):
+    """PI with nonlinear feedforward and gain scheduling on the reference, section 6.6."""
+
+    kind: Literal["pi_gain_scheduled"] = "pi_gain_scheduled"
+    gain: float = Field(0.25, gt=0, le=10, description="K, dimensionless (the thesis used 0.25)")
+    integral_time: float = Field(10.0, gt=0, le=1e6, description="Ti, ticks (the thesis used 10)")
+    feedforward: bool = Field(True, description="add R(r_(k+n), 0), eq. 34")
+    controller_class: ClassVar = PIGainScheduled
+    equations: ClassVar = "eq. 34-35, figure 36"
+
+
+class MRASParams(_LawParams):
+    """Model-reference adaptive gain on the output, section 6.7."""
+
+    kind: Literal["mras"] = "mras"
+    gain: float = Field(0.25, gt=0, le=10, description="K, dimensionless")
+    integral_time: float = Field(10.0, gt=0, le=1e6, description="Ti, ticks")
+    feedforward: bool = Field(False, description="add R(r_(k+n), 0); figure 42 ran without")
+    controller_class: ClassVar = ModelReferenceAdaptive
+    equations: ClassVar = "eq. 36, figure 42"
+
+
+class OpenLoopParams(_LawParams):
+    """Open-loop inverted plant, eq. 48."""
+
+    kind: Literal["open_loop"] = "open_loop"
+    controller_class: ClassVar = OpenLoop
+    equations: ClassVar = "eq. 41-48"
+
+
+class NonlinearDesign1Params(_LawParams):
+    """Nonlinear design #1 without memory, eq. 50 (unstable: for study)."""
+
+    kind: Literal["nonlinear_design1"] = "nonlinear_design1"
+    open_loop_start: bool = Field(True, description="open loop for the first n ticks")
+    controller_class: ClassVar = NonlinearDesign1
+    equations: ClassVar = "eq. 49-50"
+
+
+class NonlinearDesign2Params(_LawParams):
+    """Nonlinear design #2 with the memory of commands in flight, eq. 51-54."""
+
+    kind: Literal["nonlinear_design2"] = "nonlinear_design2"
+    open_loop_start: bool = Field(True, description="open loop for the first n ticks")
+    controller_class: ClassVar = NonlinearDesign2
+    equations: ClassVar = "eq. 51-58"
+
+
+class NonlinearParams(_LawParams):
+    """The thesis' nonlinear controller, design #3, eq. 63-69."""
+
+    kind: Literal["nonlinear"] = "nonlinear"
+    gain: float = Field(0.14, ge=0, le=1, description="K, dimensionless; the thesis chose 0.14 from 0.1 < K < 0.2")
+    open_loop_start: bool = Field(True, description="open loop (K = 0) for the first n ticks, eq. 69")
+    controller_class: ClassVar = Nonlinear
+    equations: ClassVar = "eq. 63-69, figure 50"
+
+
+LawParams = Annotated[
+    Union[
+        ProportionalParams,
+        PIParams,
+        PILinearFFParams,
+        PIGainScheduledParams,
+        MRASParams,
+        OpenLoopParams,
+        NonlinearDesign1Params,
+        NonlinearDesign2Params,
+        NonlinearParams,
+    ],
+    Field(discriminator="kind"),
+]
+
+LAWS: dict[str, type[_LawParams]] = {
+    cls.model_fields["kind"].default: cls
+    for cls in (
+        ProportionalParams, PIParams, PILinearFFParams, PIGainScheduledParams, MRASParams,
+        OpenLoopParams, NonlinearDesign1Params, NonlinearDesign2Params, NonlinearParams,
+    )
+}
+"""Every law's parameter model by its kind."""

@@ -1,0 +1,239 @@
+"""The plant: robot and controller delay followed by the disk's compliance (section 6.2, figure 24).
+
+Seen from the supervising computer the cell is a time delay followed by a
+nonlinear compliance. At tick k the loop first *samples* the force y_k, then
+*sends* the correction it computed; the robot applies a command
+``robot_delay`` ticks after it was sent. Because the command computed from
+y_k is sent after y_k was sampled, the loop sees one more tick than the robot:
+the thesis' 5 ticks are 4 in VAL-II and 1 in the interface (section 6.2).
+
+Nominal plant (eq. 29)::
+
+    Delta_k = u_(k - robot_delay - 1 in loop ticks) - d_k - gap
+    y_k     = P(Delta_k)             (0 when Delta_k < 0: the work cannot pull)
+
+Options that make it behave like the real cell, each off by default:
+
+* fractional robot delay (Lagrange interpolation of order up to 7 on the command
+  history, e.g. 0.1 s = 3.571 ticks, so the loop sees 0.1 s plus the interface tick);
+* servo roll-off: a 9-tap linear-phase FIR that matches table 3's magnitudes
+  (about 0.96/0.86/0.63/0.46 at 1.1/2.2/4.5/8.9 Hz against the measured
+  0.90/0.83/0.65/0.45) and whose 4-tick group delay is part of the robot delay,
+  so the phase stays that of a pure delay;
+* integer-count command quantization (0.03125 mm);
+* sensor noise (Gaussian, seeded) and a sensor that reports whole multiples of
+  its resolution (the thesis' sensor reported integer dN);
+* loading/unloading hysteresis (figures 18-19): force is ``P(Delta) (1 + beta h)``
+  with ``h`` in [-1, 1] moving by ``dDelta / width``, so loading runs above unloading;
+* an initial gap between disk and work (integrating laws seek the surface, section 6.4).
+
+Every method accepts floats or arrays of shape (B,) (one plant per pass of a
+batch); the scalar path uses :mod:`math` and a ring buffer so a tick costs
+about a microsecond.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from . import units
+from .compliance import ExponentialCompliance
+
+Contact = Literal["contact", "bilateral", "single_branch"]
+
+ROLL_OFF_TAPS = np.array(
+    [0.0208, 0.0293, 0.0495, 0.1399, 0.5129, 0.1399, 0.0495, 0.0293, 0.0208]
+)
+ROLL_OFF_TAPS = ROLL_OFF_TAPS / ROLL_OFF_TAPS.sum()
+"""Linear-phase servo roll-off, fitted by least squares to table 3's magnitudes with unit DC gain."""
+ROLL_OFF_GROUP_DELAY = 4
+
+
+def lagrange_fractional_delay(delay: float, max_order: int = 7) -> np.ndarray:
+    """FIR taps h[j], j = 0.., that delay a sampled signal by ``delay`` samples.
+
+    Lagrange interpolation of the largest odd order <= ``max_order`` whose taps
+    stay causal (j >= 0) and centred on the delay; an integer delay gives a unit
+    impulse.
+    """
+    if delay < 0 or not math.isfinite(delay):
+        raise ValueError(f"delay must be finite and >= 0 samples, got {delay!r}")
+    m = int(math.floor(delay))
+    frac = delay - m
+    if frac < 1e-12:
+        h = np.zeros(m + 1)
+        h[m] = 1.0
+        return h
+    order = min(max_order, 2 * m + 1)
+    first = m - (order - 1) // 2
+    local = delay - first
+    taps = np.ones(order + 1)
+    for k in range(order + 1):
+        for i in range(order + 1):
+            if i != k:
+                taps[k] *= (local - i) / (k - i)
+    h = np.zeros(first + order + 1)
+    h[first:] = taps
+    return h
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Everything that defines a simulated plant (product units)."""
+
+    compliance: ExponentialCompliance
+    robot_delay: float = 4.0
+    """Ticks from a command being sent to the robot applying it (the loop sees one more)."""
+    contact: Contact = "contact"
+    roll_off: bool = False
+    quantize_counts: bool = False
+    noise_std: float = 0.0
+    """Sensor noise, N (standard deviation)."""
+    sensor_resolution: float = 0.0
+    """Sensor output step, N (0.1 N = the thesis' integer dN); 0 = continuous."""
+    hysteresis: float = 0.0
+    """beta: relative force difference between the loading and unloading branches."""
+    hysteresis_width: float = 0.5
+    """Deflection change, mm, that takes the hysteresis state from one branch to the other."""
+    gap: float = 0.0
+    """Initial distance, mm, between disk and work at u = 0 (> 0: not touching)."""
+    seed: int | None = 0
+    period: float = units.SAMPLE_PERIOD
+
+    def __post_init__(self):
+        if not math.isfinite(self.robot_delay) or self.robot_delay < 0:
+            raise ValueError(f"robot_delay must be >= 0 ticks, got {self.robot_delay!r}")
+        if self.roll_off and self.robot_delay < ROLL_OFF_GROUP_DELAY:
+            raise ValueError(
+                f"roll_off needs robot_delay >= {ROLL_OFF_GROUP_DELAY} ticks "
+                f"(its FIR's group delay), got {self.robot_delay}"
+            )
+        if self.contact not in ("contact", "bilateral", "single_branch"):
+            raise ValueError(f"contact must be contact, bilateral or single_branch, got {self.contact!r}")
+        for name in ("noise_std", "sensor_resolution", "hysteresis", "gap"):
+            v = getattr(self, name)
+            if not math.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+        if self.hysteresis >= 1:
+            raise ValueError(f"hysteresis must be < 1, got {self.hysteresis}")
+        if not self.hysteresis_width > 0:
+            raise ValueError(f"hysteresis_width must be > 0 mm, got {self.hysteresis_width}")
+
+    @property
+    def loop_delay(self) -> float:
+        """Ticks from the sample a command was computed from to the sample it affects."""
+        return self.robot_delay + 1.0
+
+    def kernel(self) -> np.ndarray:
+        """FIR taps on the command history, index 0 = the command sent last."""
+        if self.roll_off:
+            frac = lagrange_fractional_delay(self.robot_delay - ROLL_OFF_GROUP_DELAY)
+            return np.convolve(frac, ROLL_OFF_TAPS)
+        return lagrange_fractional_delay(self.robot_delay)
+
+    def frequency_response(self, freqs_hz) -> np.ndarray:
+        """Complex response from commanded to actual position at ``freqs_hz``, robot delay only."""
+        h = self.kernel()
+        w = 2 * np.pi * np.asarray(freqs_hz, dtype=float) * self.period
+        return np.exp(-1j * np.outer(w, np.arange(h.size))) @ h
+
+
+class Plant:
+    """A simulated plant; one per pass (``shape=()``) or one per pass of a batch (``shape=(B,)``).
+
+    Call :meth:`sample` then :meth:`send` once each per tick.
+    """
+
+    def __init__(self, config: PlantConfig, shape: tuple[int, ...] = ()):
+        self.config = config
+        self.shape = shape
+        self._kernel = config.kernel()
+        self._pure = int(np.count_nonzero(self._kernel)) == 1 and self._kernel[-1] == 1.0
+        self._compliance = config.compliance
+        self._rng = np.random.default_rng(config.seed)
+        self._hysteresis_on = bool(np.any(np.asarray(config.hysteresis) > 0))
+        self._noise_on = bool(np.any(np.asarray(config.noise_std) > 0))
+        self._resolution_on = bool(np.any(np.asarray(config.sensor_resolution) > 0))
+        self.reset()
+
+    def reset(self, position: float = 0.0):
+        zero = 0.0 if self.shape == () else np.zeros(self.shape)
+        self._history = [zero + position for _ in range(self._kernel.size)]
+        self._head = 0  # index in _history of the command sent last
+        self._h = zero
+        self._last_deflection = None
+        self.position = zero + position
+        """Actual tool-z position along the nominal path, mm (after the delay)."""
+        self.deflection = zero
+        """Net deflection of the disk, mm."""
+        self.force = zero
+        """True contact force, N (before the sensor)."""
+
+    # -- one tick ------------------------------------------------------------
+    def send(self, u):
+        """Send the correction u (mm, + = into the work) computed this tick."""
+        if not isinstance(u, (float, np.ndarray)):
+            u = float(u)
+        if self.config.quantize_counts:
+            if isinstance(u, float):
+                u = round(u / units.MM_PER_COUNT) * units.MM_PER_COUNT
+            else:
+                u = np.round(np.asarray(u) / units.MM_PER_COUNT) * units.MM_PER_COUNT
+        n = len(self._history)
+        self._head = (self._head - 1) % n
+        self._history[self._head] = u
+
+    def sample(self, d=0.0):
+        """Advance to the next tick and return the measured force, N.
+
+        Args:
+            d: Positional disturbance at this tick, mm along tool z (+ = the work
+                lies farther away than the nominal contour).
+        """
+        hist, head, n = self._history, self._head, len(self._history)
+        if self._pure:
+            pos = hist[(head + n - 1) % n]
+        else:
+            pos = 0.0
+            for j, hj in enumerate(self._kernel):
+                if hj != 0.0:
+                    pos = pos + hj * hist[(head + j) % n]
+        cfg = self.config
+        delta = pos - d - cfg.gap
+        scalar = isinstance(delta, float)
+        comp = self._compliance
+        if cfg.contact == "contact":
+            if scalar:
+                f = comp.force(delta) if delta > 0.0 else 0.0
+            else:
+                f = np.where(delta > 0.0, comp.force(np.maximum(delta, 0.0)), 0.0)
+        else:
+            f = comp.force(delta)
+        if self._hysteresis_on:
+            if self._last_deflection is not None:
+                step = (delta - self._last_deflection) / cfg.hysteresis_width
+                if scalar:
+                    self._h = min(1.0, max(-1.0, self._h + step))
+                else:
+                    self._h = np.clip(self._h + step, -1.0, 1.0)
+            self._last_deflection = delta
+            f = f * (1.0 + cfg.hysteresis * self._h)
+        self.position, self.deflection, self.force = pos, delta, f
+        y = f
+        if self._noise_on:
+            if scalar:
+                y = y + cfg.noise_std * float(self._rng.standard_normal())
+            else:
+                y = y + cfg.noise_std * self._rng.standard_normal(self.shape)
+        if self._resolution_on:
+            res = cfg.sensor_resolution
+            if scalar:
+                y = round(y / res) * res
+            else:
+                safe = np.where(res > 0, res, 1.0)
+                y = np.where(res > 0, np.round(y / safe) * safe, y)
+        return y

@@ -1,0 +1,199 @@
+"""Desired force profiles r_k (table 5, section 6.2), known before the pass starts.
+
+Each kind is a pydantic model with a ``kind`` tag; :func:`samples` turns any of
+them into the array of N forces (N, in newtons) that the law is given. Forces
+are in N unless a RunSpec says ``units: "thesis"`` (then dN; the spec converts).
+The law's look-ahead past the end holds the last value for n ticks
+(:func:`~grindforce.control.laws.base.extend_reference`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal, Union
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from . import units
+
+MAX_TICKS = 200_000
+"""Longest pass, ticks (93 minutes at 28 ms)."""
+NYQUIST_HZ = 0.5 / units.SAMPLE_PERIOD
+
+
+class ProfileError(ValueError):
+    """A profile that cannot be run; the message names the field and the reason."""
+
+
+class _Profile(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class Sinusoid(_Profile):
+    """Offset sinusoid r_k = A (1 - cos 2 pi f k T) + O (table 5)."""
+
+    kind: Literal["sinusoid"] = "sinusoid"
+    amplitude: float = Field(5.0, ge=0, description="A, N (the swing is 2A)")
+    offset: float = Field(0.0, ge=0, description="O, N")
+    frequency: float = Field(0.13951, gt=0, description="f, Hz; below the Nyquist frequency 17.86 Hz")
+    ticks: int = Field(1024, ge=1, le=MAX_TICKS, description="N, samples of T = 28 ms")
+
+    @field_validator("frequency")
+    @classmethod
+    def _below_nyquist(cls, f):
+        if f >= NYQUIST_HZ:
+            raise ValueError(f"must be below the Nyquist frequency {NYQUIST_HZ:.3f} Hz of the 28 ms loop")
+        return f
+
+    def values(self) -> np.ndarray:
+        k = np.arange(self.ticks)
+        return self.amplitude * (1.0 - np.cos(2 * math.pi * self.frequency * k * units.SAMPLE_PERIOD)) + self.offset
+
+
+class Step(_Profile):
+    """A step from ``initial`` to ``final`` at ``step_time`` (table 5's steps)."""
+
+    kind: Literal["step"] = "step"
+    initial: float = Field(0.0, ge=0, description="N, before the step")
+    final: float = Field(5.0, ge=0, description="N, from the step on")
+    step_time: float = Field(0.0, ge=0, description="s after the start of force control")
+    ticks: int = Field(1024, ge=1, le=MAX_TICKS)
+
+    def step_tick(self) -> int:
+        return int(round(self.step_time / units.SAMPLE_PERIOD))
+
+    def values(self) -> np.ndarray:
+        r = np.full(self.ticks, float(self.initial))
+        r[self.step_tick():] = self.final
+        return r
+
+
+class Constant(_Profile):
+    """A constant force."""
+
+    kind: Literal["constant"] = "constant"
+    value: float = Field(5.0, ge=0, description="N")
+    ticks: int = Field(1024, ge=1, le=MAX_TICKS)
+
+    def values(self) -> np.ndarray:
+        return np.full(self.ticks, float(self.value))
+
+
+class Ramp(_Profile):
+    """Hold ``start``, then change linearly at ``slope`` from ``start_time``, clipped at ``end``."""
+
+    kind: Literal["ramp"] = "ramp"
+    start: float = Field(0.0, ge=0, description="N")
+    end: float = Field(10.0, ge=0, description="N, where the ramp stops")
+    slope: float = Field(2.0, gt=0, description="N/s, magnitude (the direction goes from start to end)")
+    start_time: float = Field(0.0, ge=0, description="s")
+    ticks: int = Field(1024, ge=1, le=MAX_TICKS)
+
+    def values(self) -> np.ndarray:
+        t = np.arange(self.ticks) * units.SAMPLE_PERIOD
+        direction = 1.0 if self.end >= self.start else -1.0
+        r = self.start + direction * self.slope * np.clip(t - self.start_time, 0.0, None)
+        return np.minimum(r, self.end) if direction > 0 else np.maximum(r, self.end)
+
+
+class Samples(_Profile):
+    """Arbitrary forces, one per tick."""
+
+    kind: Literal["samples"] = "samples"
+    values_: list[float] = Field(alias="values", min_length=1, max_length=MAX_TICKS, description="N per tick")
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+
+    def values(self) -> np.ndarray:
+        return np.asarray(self.values_, dtype=float)
+
+    def model_dump(self, **kw):
+        kw.setdefault("by_alias", True)
+        return super().model_dump(**kw)
+
+
+class Spatial(_Profile):
+    """Force against distance along the weld, walked at the contour speed.
+
+    r(s) is piecewise linear through (``positions``, ``forces``) and held past
+    the last point; s = v k T.
+    """
+
+    kind: Literal["spatial"] = "spatial"
+    positions: list[float] = Field(min_length=2, description="mm from PSTART, strictly increasing")
+    forces: list[float] = Field(min_length=2, description="N at each position")
+    contour_speed: float = Field(8.89, gt=0, le=1000, description="mm/s")
+    ticks: int | None = Field(None, ge=1, le=MAX_TICKS, description="default: until the last position")
+
+    @model_validator(mode="after")
+    def _check(self):
+        if len(self.positions) != len(self.forces):
+            raise ValueError("positions and forces must have the same length")
+        p = np.asarray(self.positions, dtype=float)
+        if not np.all(np.isfinite(p)) or np.any(np.diff(p) <= 0):
+            raise ValueError("positions must be finite and strictly increasing")
+        return self
+
+    def length_ticks(self) -> int:
+        if self.ticks is not None:
+            return self.ticks
+        span = self.positions[-1]
+        return max(1, int(math.ceil(span / (self.contour_speed * units.SAMPLE_PERIOD))) + 1)
+
+    def values(self) -> np.ndarray:
+        s = np.arange(self.length_ticks()) * self.contour_speed * units.SAMPLE_PERIOD
+        return np.interp(s, self.positions, self.forces)
+
+
+Profile = Annotated[Union[Sinusoid, Step, Constant, Ramp, Samples, Spatial], Field(discriminator="kind")]
+
+
+def validate_values(r: np.ndarray, *, force_cap: float, delay: int, field: str | None = "profile") -> np.ndarray:
+    """Check a profile's samples before anything moves; raise :class:`ProfileError` naming the field.
+
+    ``field=None`` leaves the field's name out of the message (pydantic reports it as the location).
+    """
+    r = np.asarray(r, dtype=float)
+    pre = f"{field}: " if field else ""
+    if r.ndim != 1 or r.size == 0:
+        raise ProfileError(f"{pre}must be a non-empty list of forces")
+    if r.size > MAX_TICKS:
+        raise ProfileError(f"{pre}{r.size} ticks is longer than the limit of {MAX_TICKS}")
+    if r.size <= delay:
+        raise ProfileError(f"{pre}{r.size} ticks is not longer than the loop delay of {delay} ticks")
+    bad = np.flatnonzero(~np.isfinite(r))
+    if bad.size:
+        raise ProfileError(f"{pre}value at tick {bad[0]} is not finite ({r[bad[0]]})")
+    neg = np.flatnonzero(r < 0)
+    if neg.size:
+        raise ProfileError(f"{pre}force at tick {neg[0]} is negative ({r[neg[0]]:.4g} N): the work cannot pull")
+    over = np.flatnonzero(r > force_cap)
+    if over.size:
+        raise ProfileError(
+            f"{pre}force {r[over[0]]:.4g} N at tick {over[0]} is above the cell's force cap of {force_cap:g} N"
+        )
+    return r
+
+
+def _dn(x):
+    return units.dn_to_n(x)
+
+
+def table5_presets() -> dict[str, Sinusoid | Step]:
+    """Table 5's desired force signals, in newtons, 1024 ticks each."""
+    out: dict[str, Sinusoid | Step] = {}
+    sines = [
+        (0.13951, 50, 50), (0.13951, 100, 100), (0.13951, 150, 150), (0.13951, 200, 200),
+        (0.13951, 50, 75), (0.13951, 50, 125),
+        (0.27902, 50, 50), (0.55804, 50, 50), (1.11607, 50, 50), (2.23214, 50, 50),
+    ]
+    for f, a, o in sines:
+        out[f"table5-sin-{f:g}Hz-A{a}-O{o}dN"] = Sinusoid(amplitude=_dn(a), offset=_dn(o), frequency=f)
+    for t, mag in [(0.0, 0), (0.0, 25), (3.584, 25), (3.584, 50), (3.584, 75)]:
+        out[f"table5-step-{t:g}s-{mag}dN"] = Step(initial=0.0, final=_dn(mag), step_time=t)
+    return out
+
+
+def profile_values(profile) -> np.ndarray:
+    """The samples of any profile model."""
+    return profile.values()

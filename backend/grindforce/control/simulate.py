@@ -1,0 +1,238 @@
+"""Batch simulation: (plant, law, profile, disturbance) -> arrays and metrics.
+
+:func:`simulate` runs one RunSpec tick by tick with the same plant and
+controller objects the worker uses (Python floats). :func:`simulate_batch`
+runs many passes that share their structure (law kind, length, plant options)
+at once with arrays of shape (B,), through the same classes.
+
+Errors are reported as y - r (measured minus desired), the thesis' convention:
+a negative ramp (the surface rising into the tool) gives a positive
+steady-state error.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from . import units
+from .compliance import ExponentialCompliance
+from .laws.base import Controller
+from .plant import Plant, PlantConfig
+from .profiles import Step
+from .spec import RunSpec
+
+
+@dataclass
+class SimulationResult:
+    """One simulated pass. Arrays have shape (N,) (or (B, N) from a batch), in ``units``.
+
+    Attributes:
+        t: Time of each tick, s (k T).
+        r: Desired force.
+        y: Measured force.
+        u: Correction sent at tick k (it reaches the compliance n ticks later).
+        du: u_k - u_(k-1).
+        psi: The law's predicted force (eq. 53), NaN for laws without one.
+        d: Positional disturbance along tool z.
+        force: True contact force (before sensor noise).
+        position: Actual tool-z position after the robot's delay.
+        metrics: See :func:`tracking_metrics`.
+        units: "product" (mm, N) or "thesis" (counts, dN).
+    """
+
+    t: np.ndarray
+    r: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    du: np.ndarray
+    psi: np.ndarray
+    d: np.ndarray
+    force: np.ndarray
+    position: np.ndarray
+    metrics: dict = field(default_factory=dict)
+    units: str = "product"
+
+    CHANNELS = ("t", "r", "y", "u", "du", "psi", "d", "force", "position")
+
+    def to_dict(self) -> dict:
+        """JSON-ready: arrays as lists (NaN as None), metrics, units."""
+
+        def clean(a):
+            a = np.asarray(a, dtype=float)
+            return np.where(np.isfinite(a), a, np.nan).tolist() if a.size else []
+
+        out = {c: [None if (isinstance(v, float) and math.isnan(v)) else v for v in clean(getattr(self, c))]
+               for c in self.CHANNELS}
+        out["metrics"] = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                          for k, v in self.metrics.items()}
+        out["units"] = self.units
+        return out
+
+    def in_thesis_units(self) -> "SimulationResult":
+        f = units.n_to_dn
+        c = units.mm_to_counts
+        m = dict(self.metrics)
+        for key in ("rms_error", "max_error", "steady_state_error"):
+            if key in m and m[key] is not None:
+                m[key] = f(m[key])
+        return SimulationResult(
+            t=self.t, r=f(self.r), y=f(self.y), u=c(self.u), du=c(self.du), psi=f(self.psi),
+            d=c(self.d), force=f(self.force), position=c(self.position), metrics=m, units="thesis",
+        )
+
+
+def run_loop(plant: Plant, controller: Controller, disturbance, ticks: int) -> dict[str, np.ndarray]:
+    """The tick loop: sample y_k, compute u_(k+n), send it. Returns the channels as arrays."""
+    d = disturbance.tolist() if plant.shape == () else list(np.ascontiguousarray(np.asarray(disturbance).T))
+    y = [None] * ticks
+    u = [None] * ticks
+    psi = [None] * ticks
+    force = [None] * ticks
+    pos = [None] * ticks
+    predicts = controller.has_prediction
+    sample, send, step = plant.sample, plant.send, controller.step
+    for k in range(ticks):
+        yk = sample(d[k])
+        uk = step(k, yk)
+        send(uk)
+        y[k] = yk
+        u[k] = uk
+        force[k] = plant.force
+        pos[k] = plant.position
+        if predicts:
+            psi[k] = controller.psi
+    stack = (lambda xs: np.asarray(xs, dtype=float)) if plant.shape == () else (lambda xs: np.stack(xs, axis=-1))
+    out = {"y": stack(y), "u": stack(u), "force": stack(force), "position": stack(pos)}
+    out["psi"] = stack(psi) if predicts else np.full_like(out["y"], np.nan)
+    out["du"] = np.diff(out["u"], axis=-1, prepend=0.0)
+    return out
+
+
+def tracking_metrics(t, r, y, delay: int, step: Step | None = None) -> dict:
+    """RMS, max and steady-state error (y - r) from tick n on, and step overshoot and rise time.
+
+    Steady-state error is the mean of y - r over the last 20 % of the pass.
+    For a step, overshoot is the peak beyond the final value as % of the step, and the
+    rise time runs from the step (its first effect arrives n ticks later) to the first
+    sample at 90 % of it, s.
+    """
+    r = np.asarray(r, dtype=float)
+    y = np.asarray(y, dtype=float)
+    e = (y - r)[..., delay:]
+    tail = max(1, e.shape[-1] // 5)
+    m = {
+        "rms_error": np.sqrt(np.mean(e**2, axis=-1)),
+        "max_error": np.max(np.abs(e), axis=-1),
+        "steady_state_error": np.mean(e[..., -tail:], axis=-1),
+    }
+    if step is not None and step.final != step.initial:
+        k0 = step.step_tick()
+        change = step.final - step.initial
+        after = (y[..., k0:] - step.initial) / change
+        m["overshoot"] = np.maximum(0.0, np.max(after, axis=-1) - 1.0) * 100.0
+        reached = after >= 0.9
+        first = np.argmax(reached, axis=-1)
+        rise = np.where(np.any(reached, axis=-1), first * units.SAMPLE_PERIOD, np.nan)
+        m["rise_time"] = rise
+    return {k: (float(v) if np.ndim(v) == 0 else v) for k, v in m.items()}
+
+
+def build(spec: RunSpec):
+    """(PlantConfig, controller, reference, disturbance) of a spec, in product units."""
+    p = spec.to_product()
+    plant_cfg = p.plant.build("product")
+    model = p.model.resolve("product")
+    r = p.reference()
+    controller = p.law.build(r, p.delay, model)
+    return plant_cfg, controller, r, p.disturbance_values()
+
+
+def simulate(spec: RunSpec) -> SimulationResult:
+    """Simulate one pass; the result is in the spec's units."""
+    plant_cfg, controller, r, d = build(spec)
+    plant = Plant(plant_cfg)
+    ticks = r.size
+    ch = run_loop(plant, controller, d, ticks)
+    t = np.arange(ticks) * units.SAMPLE_PERIOD
+    step = spec.to_product().profile if isinstance(spec.profile, Step) else None
+    res = SimulationResult(t=t, r=r, d=d, metrics=tracking_metrics(t, r, ch["y"], spec.delay, step), **ch)
+    return res.in_thesis_units() if spec.units == "thesis" else res
+
+
+def _stack_field(values: list, name: str):
+    first = values[0]
+    if all(v == first for v in values):
+        return first
+    if isinstance(first, bool) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+        raise ValueError(f"simulate_batch: {name} must be the same in every spec (got {first!r} and others)")
+    return np.asarray(values, dtype=float)
+
+
+def simulate_batch(specs: Sequence[RunSpec]) -> SimulationResult:
+    """Simulate B passes at once; arrays in the result have shape (B, N), product units.
+
+    The specs must share the law kind, the number of ticks, the delay and the plant's
+    structural options (robot delay, contact, roll-off, quantization, seed); numbers
+    (gains, compliance a and b of plant and model, disturbance, profile values, gap,
+    noise, hysteresis) may differ per pass. Without noise each row equals
+    :func:`simulate` of its spec.
+    """
+    if not specs:
+        raise ValueError("simulate_batch: no specs")
+    prods = [s.to_product() for s in specs]
+    kinds = {p.law.kind for p in prods}
+    if len(kinds) != 1:
+        raise ValueError(f"simulate_batch: every spec must use the same law, got {sorted(kinds)}")
+    ticks = {p.ticks for p in prods}
+    if len(ticks) != 1:
+        raise ValueError(f"simulate_batch: every profile must have the same length, got {sorted(ticks)}")
+    delays = {p.delay for p in prods}
+    if len(delays) != 1:
+        raise ValueError("simulate_batch: every spec must have the same delay")
+    (n_ticks,), (delay,) = ticks, delays
+    cfgs = [p.plant.build("product") for p in prods]
+    models = [p.model.resolve("product") for p in prods]
+    branches = {m.branches for m in models} | set()
+    if len({c.compliance.branches for c in cfgs}) != 1 or len(branches) != 1:
+        raise ValueError("simulate_batch: compliance branches must be the same in every spec")
+
+    def comp(ms: list[ExponentialCompliance]) -> ExponentialCompliance:
+        return ExponentialCompliance(_stack_field([m.a for m in ms], "a"), _stack_field([m.b for m in ms], "b"),
+                                     ms[0].branches)
+
+    base = cfgs[0]
+    plant_kw = {}
+    for name in ("robot_delay", "contact", "roll_off", "quantize_counts", "seed", "period"):
+        vals = [getattr(c, name) for c in cfgs]
+        if any(v != vals[0] for v in vals):
+            raise ValueError(f"simulate_batch: plant {name} must be the same in every spec")
+    for name in ("noise_std", "sensor_resolution", "hysteresis", "hysteresis_width", "gap"):
+        vals = [getattr(c, name) for c in cfgs]
+        plant_kw[name] = vals[0] if all(v == vals[0] for v in vals) else np.asarray(vals, dtype=float)
+    array_kw = {k: v for k, v in plant_kw.items() if isinstance(v, np.ndarray)}
+    scalar_kw = {k: v for k, v in plant_kw.items() if not isinstance(v, np.ndarray)}
+    # PlantConfig validates scalars; per-pass arrays are checked through their specs already.
+    cfg = PlantConfig(compliance=ExponentialCompliance(1.0, 1.0), robot_delay=base.robot_delay, contact=base.contact,
+                      roll_off=base.roll_off, quantize_counts=base.quantize_counts, seed=base.seed, **scalar_kw)
+    object.__setattr__(cfg, "compliance", comp([c.compliance for c in cfgs]))
+    for k, v in array_kw.items():
+        object.__setattr__(cfg, k, v)
+    B = len(prods)
+    r = np.stack([p.reference() for p in prods])
+    d = np.stack([p.disturbance_values() for p in prods])
+    law_kw = {}
+    dumps = [p.law.controller_kwargs() for p in prods]
+    for key in dumps[0]:
+        law_kw[key] = _stack_field([dd[key] for dd in dumps], f"law.{key}")
+    controller = prods[0].law.controller_class(r, delay, comp(models), **law_kw)
+    plant = Plant(cfg, shape=(B,))
+    ch = run_loop(plant, controller, d, n_ticks)
+    t = np.arange(n_ticks) * units.SAMPLE_PERIOD
+    step = prods[0].profile if all(isinstance(p.profile, Step) for p in prods) else None
+    if step is not None and any(p.profile != step for p in prods):
+        step = None
+    return SimulationResult(t=t, r=r, d=d, metrics=tracking_metrics(t, r, ch["y"], delay, step), **ch)

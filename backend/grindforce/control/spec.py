@@ -1,0 +1,215 @@
+"""One run specification for every entry point: the CLI, the REST API, the worker, the database.
+
+A :class:`RunSpec` names the plant (simulated cell), the controller's compliance
+model, the law with its parameters, the force profile and the disturbance.
+With ``units: "thesis"`` every number is in the thesis' units (counts for
+displacements, dN for forces, 1/count and dN/count for the compliance, count/dN
+for compliance-unit gains), so a spec can be checked against the thesis
+directly; :meth:`RunSpec.to_product` converts it, and results come back in the
+spec's units.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
+
+from . import units
+from .compliance import PRESETS, Branches, ExponentialCompliance
+from .disturbances import CONTOUR_SPEED, Disturbance, NoDisturbance, SampledDisturbance
+from .laws.params import LawParams, NonlinearParams
+from .plant import Contact, PlantConfig
+from .profiles import Profile, Samples, Sinusoid, Spatial, validate_values
+
+Units = Literal["product", "thesis"]
+
+DEFAULT_FORCE_CAP = 45.0
+"""N: a little above the thesis' 40 N maximum."""
+
+
+class ComplianceSpec(BaseModel):
+    """A compliance model: a named thesis preset, or a and b."""
+
+    model_config = ConfigDict(extra="forbid")
+    preset: str | None = Field(None, description=f"one of: {', '.join(PRESETS)}")
+    a: float | None = Field(None, gt=0, le=1e3, description="1/mm (thesis: 1/count)")
+    b: float | None = Field(None, gt=0, le=1e6, description="N/mm at zero force (thesis: dN/count)")
+    branches: Branches = "symmetric"
+
+    @model_validator(mode="after")
+    def _one_of(self):
+        if self.preset is not None:
+            if self.preset not in PRESETS:
+                raise ValueError(f"unknown preset {self.preset!r}; known: {', '.join(PRESETS)}")
+            if self.a is not None or self.b is not None:
+                raise ValueError("give either a preset or a and b, not both")
+        elif self.a is None or self.b is None:
+            raise ValueError("give a preset, or both a and b")
+        return self
+
+    def resolve(self, spec_units: Units) -> ExponentialCompliance:
+        """The model in product units."""
+        if self.preset is not None:
+            a, b, _ = PRESETS[self.preset]
+            return ExponentialCompliance.from_thesis(a, b, self.branches)
+        if spec_units == "thesis":
+            return ExponentialCompliance.from_thesis(self.a, self.b, self.branches)
+        return ExponentialCompliance(self.a, self.b, self.branches)
+
+
+class PlantSpec(BaseModel):
+    """The simulated cell (see :mod:`grindforce.control.plant`)."""
+
+    model_config = ConfigDict(extra="forbid")
+    compliance: ComplianceSpec = Field(default_factory=lambda: ComplianceSpec(preset="thesis-a0.011-b0.17"))
+    robot_delay: float = Field(4.0, ge=0, le=100, description="ticks from send to the robot applying it")
+    robot_delay_s: float | None = Field(None, ge=0, le=3, description="the same in seconds (overrides robot_delay)")
+    contact: Contact = "contact"
+    roll_off: bool = False
+    quantize_counts: bool = False
+    noise_std: float = Field(0.0, ge=0, le=1e3, description="N (thesis: dN)")
+    sensor_resolution: float = Field(0.0, ge=0, le=1e3, description="N (thesis: dN); 0 = continuous")
+    hysteresis: float = Field(0.0, ge=0, lt=1, description="relative force gap between loading and unloading")
+    hysteresis_width: float = Field(0.5, gt=0, le=1e3, description="mm (thesis: counts)")
+    gap: float = Field(0.0, ge=0, le=1e3, description="mm between disk and work at u = 0 (thesis: counts)")
+    seed: int | None = 0
+
+    def delay_ticks(self) -> float:
+        if self.robot_delay_s is not None:
+            return self.robot_delay_s / units.SAMPLE_PERIOD
+        return self.robot_delay
+
+    def build(self, spec_units: Units) -> PlantConfig:
+        f = units.dn_to_n if spec_units == "thesis" else (lambda x: x)
+        mm = units.counts_to_mm if spec_units == "thesis" else (lambda x: x)
+        return PlantConfig(
+            compliance=self.compliance.resolve(spec_units),
+            robot_delay=self.delay_ticks(),
+            contact=self.contact,
+            roll_off=self.roll_off,
+            quantize_counts=self.quantize_counts,
+            noise_std=f(self.noise_std),
+            sensor_resolution=f(self.sensor_resolution),
+            hysteresis=self.hysteresis,
+            hysteresis_width=mm(self.hysteresis_width),
+            gap=mm(self.gap),
+            seed=self.seed,
+        )
+
+
+class RunSpec(BaseModel):
+    """Everything that defines one grinding pass (or its simulation)."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                {
+                    "units": "thesis",
+                    "delay": 5,
+                    "plant": {"compliance": {"preset": "thesis-a0.011-b0.17"}},
+                    "model": {"preset": "thesis-a0.011-b0.17"},
+                    "law": {"kind": "nonlinear", "gain": 0.14},
+                    "profile": {"kind": "sinusoid", "amplitude": 100, "offset": 0, "frequency": 0.13951, "ticks": 1024},
+                    "disturbance": {"kind": "ramp", "grade": -5},
+                }
+            ]
+        },
+    )
+
+    name: str | None = Field(None, max_length=200)
+    units: Units = Field("product", description="product: mm and N; thesis: counts and dN throughout")
+    delay: int = Field(5, ge=1, le=50, description="n: the law's model of the loop delay, ticks")
+    force_cap: float = Field(DEFAULT_FORCE_CAP, gt=0, le=1e4, description="N (thesis: dN); no reference above it")
+    contour_speed: float = Field(CONTOUR_SPEED, gt=0, le=1000, description="mm/s along the path")
+    plant: PlantSpec = Field(default_factory=PlantSpec)
+    model: ComplianceSpec = Field(
+        default_factory=lambda: ComplianceSpec(preset="thesis-a0.011-b0.17"),
+        description="the compliance the law inverts",
+    )
+    law: LawParams = Field(default_factory=NonlinearParams)
+    profile: Profile = Field(default_factory=Sinusoid)
+    disturbance: Disturbance = Field(default_factory=NoDisturbance)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _thesis_cap(cls, data):
+        # The default cap is 45 N; in thesis units that is 450 dN.
+        if isinstance(data, dict) and data.get("units") == "thesis" and "force_cap" not in data:
+            data = {**data, "force_cap": units.n_to_dn(DEFAULT_FORCE_CAP)}
+        return data
+
+    @field_validator("profile")
+    @classmethod
+    def _profile_runnable(cls, profile, info: ValidationInfo):
+        cap = info.data.get("force_cap")
+        delay = info.data.get("delay")
+        if cap is None or delay is None:
+            return profile  # their own errors are reported
+        validate_values(profile.values(), force_cap=cap, delay=delay, field=None)
+        return profile
+
+    # -- conversions --------------------------------------------------------
+    @property
+    def ticks(self) -> int:
+        return int(self.profile.values().size)
+
+    def reference(self) -> np.ndarray:
+        """The force profile in the spec's units."""
+        return self.profile.values()
+
+    def disturbance_values(self) -> np.ndarray:
+        """d per tick, mm (the spec must be in product units)."""
+        if self.units != "product":
+            return self.to_product().disturbance_values()
+        return self.disturbance.values(self.ticks, self.contour_speed)
+
+    def to_product(self) -> "RunSpec":
+        """This spec in product units (mm, N)."""
+        if self.units == "product":
+            return self
+        data = self.model_dump(mode="python", by_alias=True)
+        data["units"] = "product"
+        data["force_cap"] = units.dn_to_n(self.force_cap)
+        data["model"] = _compliance_to_product(self.model)
+        data["plant"]["compliance"] = _compliance_to_product(self.plant.compliance)
+        p = data["plant"]
+        p["noise_std"] = units.dn_to_n(p["noise_std"])
+        p["sensor_resolution"] = units.dn_to_n(p["sensor_resolution"])
+        p["hysteresis_width"] = units.counts_to_mm(p["hysteresis_width"])
+        p["gap"] = units.counts_to_mm(p["gap"])
+        data["law"] = self.law.converted_from_thesis().model_dump()
+        data["profile"] = _profile_to_product(data["profile"])
+        if data["disturbance"]["kind"] == "samples":
+            data["disturbance"]["offsets"] = [units.counts_to_mm(x) for x in data["disturbance"]["offsets"]]
+        return RunSpec.model_validate(data)
+
+
+def _compliance_to_product(c: ComplianceSpec) -> dict:
+    m = c.resolve("thesis")
+    return {"a": m.a, "b": m.b, "branches": c.branches}
+
+
+_FORCE_FIELDS = {
+    "sinusoid": ("amplitude", "offset"),
+    "step": ("initial", "final"),
+    "constant": ("value",),
+    "ramp": ("start", "end", "slope"),
+}
+
+
+def _profile_to_product(p: dict) -> dict:
+    p = dict(p)
+    kind = p["kind"]
+    for f in _FORCE_FIELDS.get(kind, ()):
+        p[f] = units.dn_to_n(p[f])
+    if kind == "samples":
+        p["values"] = [units.dn_to_n(x) for x in p["values"]]
+    if kind == "spatial":
+        p["forces"] = [units.dn_to_n(x) for x in p["forces"]]
+    return p
+
+
+__all__ = ["RunSpec", "PlantSpec", "ComplianceSpec", "Units", "DEFAULT_FORCE_CAP", "Samples", "Spatial"]

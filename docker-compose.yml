@@ -1,0 +1,5 @@
+services:
+  grindforce:
+    build: .
+    image: grindforce:latest
+    command: ["grindforce", "simulate", "examples/nonlinear_ramp.json"]
