@@ -5,7 +5,10 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test bench clean
+NPM_STAMP := frontend/node_modules/.installed
+
+.PHONY: install run test bench clean system-deps
+
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -13,14 +16,26 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $(STAMP)
 
-install: $(STAMP)
+$(NPM_STAMP): frontend/package.json
+	cd frontend && npm install --no-audit --no-fund --loglevel=error
+	touch $(NPM_STAMP)
+
+# Chromium for the browser tests comes from Debian's packages (never a browser download).
+system-deps:
+	@if [ ! -x /usr/bin/chromium ]; then \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver; \
+	  else echo "chromium missing: run 'sudo apt-get install chromium chromium-driver' (browser tests will be skipped)"; fi; \
+	fi
+
+install: $(STAMP) $(NPM_STAMP)
 
 run: install
 	mkdir -p out
 	$(VENV)/bin/grindforce simulate examples/nonlinear_ramp.json --plot out/nonlinear_ramp.png
 	@echo "wrote out/nonlinear_ramp.png"
 
-test: install
+test: install system-deps
 	$(PY) -m pytest -q
 
 bench: install

@@ -1,0 +1,34 @@
+import urllib.request
+
+import numpy as np
+import pytest
+
+from grindforce.viz.scene import ToolScene
+
+
+@pytest.fixture
+def scene():
+    sc = ToolScene(max_rate_hz=30.0)
+    yield sc
+    sc.close()
+
+
+def test_scene_serves_its_client_on_localhost(scene):
+    with urllib.request.urlopen(f"http://127.0.0.1:{scene.port}/", timeout=10) as r:
+        assert r.status == 200
+        assert b"<html" in r.read(2000).lower()
+
+
+def test_updates_move_the_tool_and_are_rate_limited(scene):
+    s = np.linspace(0, 304.8, 50)
+    scene.set_contour(s, 0.02 * s)
+    assert scene.update(s_mm=100.0, position_mm=1.0, d_mm=0.5, force_n=12.0, reference_n=10.0, correction_mm=1.0,
+                        state="FORCE_CONTROL")
+    # a second update within 1/30 s is skipped, unless forced
+    assert not scene.update(s_mm=101.0, position_mm=1.0, d_mm=0.5, force_n=12.0, reference_n=10.0, correction_mm=1.0)
+    assert scene.update(s_mm=102.0, position_mm=1.0, d_mm=0.5, force_n=0.0, reference_n=10.0, correction_mm=1.0,
+                        force=True)
+    assert scene.updates_sent == 2
+    assert scene.tool.position[0] == pytest.approx(0.102)
+    assert not scene.force_arrow.visible and scene.reference_arrow.visible
+    assert "N" in scene.caption.text
