@@ -54,6 +54,8 @@ class ToolScene:
     # -- static scene, sent once ----------------------------------------------
     def _build(self):
         sc = self.server.scene
+        self.server.gui.configure_theme(control_layout="collapsible", control_width="small", show_logo=False,
+                                        show_share_button=False, brand_color=(90, 90, 90))
         sc.set_up_direction("+z")
         L = WORKPIECE_LENGTH_MM * MM
         sc.add_box("/work", color=(185, 185, 185), dimensions=(L, 0.08, 0.02), position=(L / 2, 0.0, -0.0101))
@@ -91,8 +93,8 @@ class ToolScene:
                                              head_radius=0.006, head_length=0.012, visible=False)
         self.patch = sc.add_box("/contact_patch", color=ALARM, dimensions=(0.01, 0.01, 0.0008), visible=False)
         self.caption = sc.add_label("/caption", "idle", position=(0.0, -0.07, 0.12))
-        self.server.initial_camera.position = (0.15, -0.45, 0.28)
-        self.server.initial_camera.look_at = (0.15, 0.0, 0.0)
+        self.server.initial_camera.position = (0.10, -0.36, 0.20)
+        self.server.initial_camera.look_at = (0.12, 0.0, 0.01)
 
     def set_contour(self, s_mm: np.ndarray, d_mm: np.ndarray):
         """The actual contour of the work for this run (sent once per run)."""
