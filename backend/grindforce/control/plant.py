@@ -34,6 +34,7 @@ about a microsecond.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Literal
@@ -89,6 +90,9 @@ class PlantConfig:
     robot_delay: float = 4.0
     """Ticks from a command being sent to the robot applying it (the loop sees one more)."""
     contact: Contact = "contact"
+    """"contact": zero force when the disk lifts off (the work cannot pull); "bilateral": the
+    symmetric eq. 67 on both sides; "single_branch": the one exponential branch of the
+    appendix A program, whatever the compliance's ``branches`` (force down to -b/a)."""
     roll_off: bool = False
     quantize_counts: bool = False
     noise_std: float = 0.0
@@ -154,6 +158,8 @@ class Plant:
         self._kernel = config.kernel()
         self._pure = int(np.count_nonzero(self._kernel)) == 1 and self._kernel[-1] == 1.0
         self._compliance = config.compliance
+        if config.contact == "single_branch":
+            self._compliance = dataclasses.replace(config.compliance, branches="single")
         self._rng = np.random.default_rng(config.seed)
         self._hysteresis_on = bool(np.any(np.asarray(config.hysteresis) > 0))
         self._noise_on = bool(np.any(np.asarray(config.noise_std) > 0))
