@@ -17,6 +17,8 @@ from numpy.testing import assert_allclose, assert_array_equal
 from grindforce.control import units
 from grindforce.control.compliance import PRESETS, ExponentialCompliance, preset
 
+from .thesis import eq68_corrected, eq68_printed
+
 FORCE_LIMIT = 1e4
 """N: the largest force cap a RunSpec accepts (RunSpec.force_cap le=1e4)."""
 
@@ -26,43 +28,6 @@ b_values = st.floats(-3, 6).map(lambda x: 10.0**x)
 forces = st.floats(-FORCE_LIMIT, FORCE_LIMIT, allow_nan=False)
 fractions = st.floats(-1.0, 1.0, allow_nan=False)
 branches = st.sampled_from(["symmetric", "single"])
-
-
-def eq68_corrected(a: float, b: float, v2: float, v1: float) -> float:
-    """R(v2, v1), mm, case by case: eq. 68 as corrected by appendix B's ``reg()``.
-
-    Printed eq. 68 (section 6.8.8) against appendix B (with di_0 = v2, di_1 = v1):
-
-    1. v2, v1 >= 0: (1/a) ln[(a v2 + b)/(a v1 + b)]. Printed correctly.
-    2. v2, v1 < 0: printed (1/a) ln[(b - a v2)/(b - a v1)] -- the ratio is upside down;
-       appendix B has ``invm*log((b-m*di_1)/(b-m*di_0))`` = (1/a) ln[(b - a v1)/(b - a v2)].
-    3. v2 >= 0 > v1: (1/a) ln[(a v2 + b)(b - a v1)/b^2]. Printed correctly; appendix B's
-       ``log(movb*di_0 - mmobb*di_0*di_1 + 1 - movb*di_1)`` is the same product expanded.
-    4. v2 < 0 <= v1: printed (1/a) ln[(b - a v2)(b - a v1)/b^2] -- the leading minus is missing
-       and the second factor has the wrong sign; appendix B has
-       ``-invm*log(movb*di_1 - mmobb*di_0*di_1 + 1 - movb*di_0)`` = -(1/a) ln[(b - a v2)(b + a v1)/b^2].
-
-    (Appendix B's ``mmobb = m*m/b*b`` parses in C as (m*m/b)*b = m^2, not m^2/b^2; the expansion
-    only factorises as above with m^2/b^2, which is what is used here.)
-    """
-    if v2 >= 0 and v1 >= 0:
-        return math.log((a * v2 + b) / (a * v1 + b)) / a
-    if v2 < 0 and v1 < 0:
-        return math.log((b - a * v1) / (b - a * v2)) / a
-    if v2 >= 0 > v1:
-        return math.log((a * v2 + b) * (b - a * v1) / b**2) / a
-    return -math.log((b - a * v2) * (b + a * v1) / b**2) / a
-
-
-def eq68_printed(a: float, b: float, v2: float, v1: float) -> float:
-    """Eq. 68 exactly as printed in the thesis (with its typos), for the documentation test."""
-    if v2 >= 0 and v1 >= 0:
-        return math.log((a * v2 + b) / (a * v1 + b)) / a
-    if v2 < 0 and v1 < 0:
-        return math.log((b - a * v2) / (b - a * v1)) / a
-    if v2 >= 0 > v1:
-        return math.log((a * v2 + b) * (b - a * v1) / b**2) / a
-    return math.log((b - a * v2) * (b - a * v1) / b**2) / a
 
 
 def max_deflection(c: ExponentialCompliance) -> float:
