@@ -180,7 +180,13 @@ def _dn(x):
 
 
 def table5_presets() -> dict[str, Sinusoid | Step]:
-    """Table 5's desired force signals, in newtons, 1024 ticks each."""
+    """Table 5's desired force signals, in newtons, 1024 ticks each.
+
+    Table 5's "Offset (O_r)" column is the sinusoid's mean level, not the O of its formula:
+    A = O = 200 dN is the "400 dN max." of figure 55 (figures 53-55: 100, 200, 300, 400 dN max.
+    for A = 50..200), and 400 dN is the thesis' largest force. So the formula's offset is the
+    column minus A (A = 50, column 75: 25 to 125 dN, the offset sinusoids of figure 56).
+    """
     out: dict[str, Sinusoid | Step] = {}
     sines = [
         (0.13951, 50, 50), (0.13951, 100, 100), (0.13951, 150, 150), (0.13951, 200, 200),
@@ -188,7 +194,7 @@ def table5_presets() -> dict[str, Sinusoid | Step]:
         (0.27902, 50, 50), (0.55804, 50, 50), (1.11607, 50, 50), (2.23214, 50, 50),
     ]
     for f, a, o in sines:
-        out[f"table5-sin-{f:g}Hz-A{a}-O{o}dN"] = Sinusoid(amplitude=_dn(a), offset=_dn(o), frequency=f)
+        out[f"table5-sin-{f:g}Hz-A{a}-O{o}dN"] = Sinusoid(amplitude=_dn(a), offset=_dn(o - a), frequency=f)
     for t, mag in [(0.0, 0), (0.0, 25), (3.584, 25), (3.584, 50), (3.584, 75)]:
         out[f"table5-step-{t:g}s-{mag}dN"] = Step(initial=0.0, final=_dn(mag), step_time=t)
     return out
