@@ -25,7 +25,7 @@ WORKPIECE_LENGTH = 304.8
 
 
 class _Disturbance(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     def values(self, ticks: int, contour_speed: float = CONTOUR_SPEED) -> np.ndarray:
         s = np.arange(ticks) * contour_speed * units.SAMPLE_PERIOD

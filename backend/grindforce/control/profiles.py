@@ -27,7 +27,7 @@ class ProfileError(ValueError):
 
 
 class _Profile(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class Sinusoid(_Profile):

@@ -32,7 +32,7 @@ DEFAULT_FORCE_CAP = 45.0
 class ComplianceSpec(BaseModel):
     """A compliance model: a named thesis preset, or a and b."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     preset: str | None = Field(None, description=f"one of: {', '.join(PRESETS)}")
     a: float | None = Field(None, gt=0, le=1e3, description="1/mm (thesis: 1/count)")
     b: float | None = Field(None, gt=0, le=1e6, description="N/mm at zero force (thesis: dN/count)")
@@ -62,7 +62,7 @@ class ComplianceSpec(BaseModel):
 class PlantSpec(BaseModel):
     """The simulated cell (see :mod:`grindforce.control.plant`)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     compliance: ComplianceSpec = Field(default_factory=lambda: ComplianceSpec(preset="thesis-a0.011-b0.17"))
     robot_delay: float = Field(4.0, ge=0, le=100, description="ticks from send to the robot applying it")
     robot_delay_s: float | None = Field(None, ge=0, le=3, description="the same in seconds (overrides robot_delay)")
@@ -104,6 +104,7 @@ class RunSpec(BaseModel):
 
     model_config = ConfigDict(
         extra="forbid",
+        allow_inf_nan=False,
         json_schema_extra={
             "examples": [
                 {

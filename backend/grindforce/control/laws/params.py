@@ -19,7 +19,7 @@ from .nonlinear import Nonlinear, NonlinearDesign1, NonlinearDesign2, OpenLoop
 
 
 class _LawParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     controller_class: ClassVar[type[Controller]]
     compliance_gains: ClassVar[tuple[str, ...]] = ()
     """Fields in mm/N (count/dN in thesis units)."""
