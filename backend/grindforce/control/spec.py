@@ -76,6 +76,13 @@ class PlantSpec(BaseModel):
     gap: float = Field(0.0, ge=0, le=1e3, description="mm between disk and work at u = 0 (thesis: counts)")
     seed: int | None = 0
 
+    @model_validator(mode="after")
+    def _buildable(self):
+        # PlantConfig checks combinations the fields cannot (roll_off needs robot_delay >= 4):
+        # report them here, naming the plant, not later as a crash in simulate.
+        self.build("product")
+        return self
+
     def delay_ticks(self) -> float:
         if self.robot_delay_s is not None:
             return self.robot_delay_s / units.SAMPLE_PERIOD
