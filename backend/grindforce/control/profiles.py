@@ -148,10 +148,13 @@ class Spatial(_Profile):
 Profile = Annotated[Union[Sinusoid, Step, Constant, Ramp, Samples, Spatial], Field(discriminator="kind")]
 
 
-def validate_values(r: np.ndarray, *, force_cap: float, delay: int, field: str | None = "profile") -> np.ndarray:
+def validate_values(
+    r: np.ndarray, *, force_cap: float, delay: int, field: str | None = "profile", unit: str = "N"
+) -> np.ndarray:
     """Check a profile's samples before anything moves; raise :class:`ProfileError` naming the field.
 
-    ``field=None`` leaves the field's name out of the message (pydantic reports it as the location).
+    ``field=None`` leaves the field's name out of the message (pydantic reports it as the location);
+    ``unit`` is the unit of ``r`` and ``force_cap`` used in messages ("dN" for a thesis-units spec).
     """
     r = np.asarray(r, dtype=float)
     pre = f"{field}: " if field else ""
@@ -166,11 +169,11 @@ def validate_values(r: np.ndarray, *, force_cap: float, delay: int, field: str |
         raise ProfileError(f"{pre}value at tick {bad[0]} is not finite ({r[bad[0]]})")
     neg = np.flatnonzero(r < 0)
     if neg.size:
-        raise ProfileError(f"{pre}force at tick {neg[0]} is negative ({r[neg[0]]:.4g} N): the work cannot pull")
+        raise ProfileError(f"{pre}force at tick {neg[0]} is negative ({r[neg[0]]:.4g} {unit}): the work cannot pull")
     over = np.flatnonzero(r > force_cap)
     if over.size:
         raise ProfileError(
-            f"{pre}force {r[over[0]]:.4g} N at tick {over[0]} is above the cell's force cap of {force_cap:g} N"
+            f"{pre}force {r[over[0]]:.4g} {unit} at tick {over[0]} is above the cell's force cap of {force_cap:g} {unit}"
         )
     return r
 

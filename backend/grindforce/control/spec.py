@@ -156,7 +156,8 @@ class RunSpec(BaseModel):
         delay = info.data.get("delay")
         if cap is None or delay is None:
             return profile  # their own errors are reported
-        validate_values(profile.values(), force_cap=cap, delay=delay, field=None)
+        unit = "dN" if info.data.get("units") == "thesis" else "N"
+        validate_values(profile.values(), force_cap=cap, delay=delay, field=None, unit=unit)
         return profile
 
     # -- conversions --------------------------------------------------------
