@@ -103,11 +103,21 @@ class ExponentialCompliance:
 
     # -- R: deflection from force (eq. 34, 39-40, 68) ---------------------
     def deflection(self, v):
-        """Deflection R(v, 0) in mm that produces the force v in N (eq. 34, 68)."""
+        """Deflection R(v, 0) in mm that produces the force v in N (eq. 34, 68).
+
+        The single branch is defined above -b/a only: below it a float raises ValueError
+        and an array gives NaN.
+        """
         a, b = self.a, self.b
         if _is_scalar(v) and _is_scalar(a) and _is_scalar(b):
             if self.branches == "single":
-                return math.log1p(a * v / b) / a
+                try:
+                    return math.log1p(a * v / b) / a
+                except ValueError:
+                    raise ValueError(
+                        f"force {v!r} N is at or below -b/a = {-b / a:.6g} N, the asymptote of the single "
+                        "exponential branch: this model (branches='single') cannot invert it"
+                    ) from None
             if v >= 0.0:
                 return math.log1p(a * v / b) / a
             return -math.log1p(-a * v / b) / a
