@@ -276,3 +276,13 @@ def test_batch_parameters_broadcast():
         assert_allclose(wide.deflection(out)[i], grid, rtol=1e-12, atol=1e-12)
     # A scalar deflection against a batch of models goes through the array path too.
     assert_array_equal(batch.force(1.0), [s.force(1.0) for s in singles])
+
+
+def test_single_branch_below_its_asymptote():
+    """Forces at or below -b/a have no deflection on the appendix A branch: a clear error, or NaN in arrays."""
+    c = ExponentialCompliance(0.32, 0.32, "single")  # -b/a = -1 N
+    with pytest.raises(ValueError, match=r"force -1.5 N is at or below -b/a = -1 N.*branches='single'"):
+        c.deflection(-1.5)
+    with np.errstate(all="ignore"):
+        out = c.deflection(np.array([-1.5, 0.5]))
+    assert np.isnan(out[0]) and np.isfinite(out[1])
