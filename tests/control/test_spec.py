@@ -20,7 +20,7 @@ from pydantic import ValidationError
 from grindforce.cli import main
 from grindforce.commands._common import format_validation_error
 from grindforce.control import units
-from grindforce.control.profiles import MAX_TICKS, NYQUIST_HZ, Sinusoid, Step, table5_presets
+from grindforce.control.profiles import MAX_TICKS, Sinusoid, Step, table5_presets
 from grindforce.control.simulate import SimulationResult, simulate, simulate_batch
 from grindforce.control.spec import DEFAULT_FORCE_CAP, RunSpec
 
