@@ -27,7 +27,7 @@ class ProfileError(ValueError):
 
 
 class _Profile(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class Sinusoid(_Profile):
@@ -148,10 +148,13 @@ class Spatial(_Profile):
 Profile = Annotated[Union[Sinusoid, Step, Constant, Ramp, Samples, Spatial], Field(discriminator="kind")]
 
 
-def validate_values(r: np.ndarray, *, force_cap: float, delay: int, field: str | None = "profile") -> np.ndarray:
+def validate_values(
+    r: np.ndarray, *, force_cap: float, delay: int, field: str | None = "profile", unit: str = "N"
+) -> np.ndarray:
     """Check a profile's samples before anything moves; raise :class:`ProfileError` naming the field.
 
-    ``field=None`` leaves the field's name out of the message (pydantic reports it as the location).
+    ``field=None`` leaves the field's name out of the message (pydantic reports it as the location);
+    ``unit`` is the unit of ``r`` and ``force_cap`` used in messages ("dN" for a thesis-units spec).
     """
     r = np.asarray(r, dtype=float)
     pre = f"{field}: " if field else ""
@@ -166,11 +169,11 @@ def validate_values(r: np.ndarray, *, force_cap: float, delay: int, field: str |
         raise ProfileError(f"{pre}value at tick {bad[0]} is not finite ({r[bad[0]]})")
     neg = np.flatnonzero(r < 0)
     if neg.size:
-        raise ProfileError(f"{pre}force at tick {neg[0]} is negative ({r[neg[0]]:.4g} N): the work cannot pull")
+        raise ProfileError(f"{pre}force at tick {neg[0]} is negative ({r[neg[0]]:.4g} {unit}): the work cannot pull")
     over = np.flatnonzero(r > force_cap)
     if over.size:
         raise ProfileError(
-            f"{pre}force {r[over[0]]:.4g} N at tick {over[0]} is above the cell's force cap of {force_cap:g} N"
+            f"{pre}force {r[over[0]]:.4g} {unit} at tick {over[0]} is above the cell's force cap of {force_cap:g} {unit}"
         )
     return r
 
@@ -180,7 +183,13 @@ def _dn(x):
 
 
 def table5_presets() -> dict[str, Sinusoid | Step]:
-    """Table 5's desired force signals, in newtons, 1024 ticks each."""
+    """Table 5's desired force signals, in newtons, 1024 ticks each.
+
+    Table 5's "Offset (O_r)" column is the sinusoid's mean level, not the O of its formula:
+    A = O = 200 dN is the "400 dN max." of figure 55 (figures 53-55: 100, 200, 300, 400 dN max.
+    for A = 50..200), and 400 dN is the thesis' largest force. So the formula's offset is the
+    column minus A (A = 50, column 75: 25 to 125 dN, the offset sinusoids of figure 56).
+    """
     out: dict[str, Sinusoid | Step] = {}
     sines = [
         (0.13951, 50, 50), (0.13951, 100, 100), (0.13951, 150, 150), (0.13951, 200, 200),
@@ -188,7 +197,7 @@ def table5_presets() -> dict[str, Sinusoid | Step]:
         (0.27902, 50, 50), (0.55804, 50, 50), (1.11607, 50, 50), (2.23214, 50, 50),
     ]
     for f, a, o in sines:
-        out[f"table5-sin-{f:g}Hz-A{a}-O{o}dN"] = Sinusoid(amplitude=_dn(a), offset=_dn(o), frequency=f)
+        out[f"table5-sin-{f:g}Hz-A{a}-O{o}dN"] = Sinusoid(amplitude=_dn(a), offset=_dn(o - a), frequency=f)
     for t, mag in [(0.0, 0), (0.0, 25), (3.584, 25), (3.584, 50), (3.584, 75)]:
         out[f"table5-step-{t:g}s-{mag}dN"] = Step(initial=0.0, final=_dn(mag), step_time=t)
     return out

@@ -32,7 +32,7 @@ DEFAULT_FORCE_CAP = 45.0
 class ComplianceSpec(BaseModel):
     """A compliance model: a named thesis preset, or a and b."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     preset: str | None = Field(None, description=f"one of: {', '.join(PRESETS)}")
     a: float | None = Field(None, gt=0, le=1e3, description="1/mm (thesis: 1/count)")
     b: float | None = Field(None, gt=0, le=1e6, description="N/mm at zero force (thesis: dN/count)")
@@ -62,7 +62,7 @@ class ComplianceSpec(BaseModel):
 class PlantSpec(BaseModel):
     """The simulated cell (see :mod:`grindforce.control.plant`)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     compliance: ComplianceSpec = Field(default_factory=lambda: ComplianceSpec(preset="thesis-a0.011-b0.17"))
     robot_delay: float = Field(4.0, ge=0, le=100, description="ticks from send to the robot applying it")
     robot_delay_s: float | None = Field(None, ge=0, le=3, description="the same in seconds (overrides robot_delay)")
@@ -75,6 +75,13 @@ class PlantSpec(BaseModel):
     hysteresis_width: float = Field(0.5, gt=0, le=1e3, description="mm (thesis: counts)")
     gap: float = Field(0.0, ge=0, le=1e3, description="mm between disk and work at u = 0 (thesis: counts)")
     seed: int | None = 0
+
+    @model_validator(mode="after")
+    def _buildable(self):
+        # PlantConfig checks combinations the fields cannot (roll_off needs robot_delay >= 4):
+        # report them here, naming the plant, not later as a crash in simulate.
+        self.build("product")
+        return self
 
     def delay_ticks(self) -> float:
         if self.robot_delay_s is not None:
@@ -104,6 +111,7 @@ class RunSpec(BaseModel):
 
     model_config = ConfigDict(
         extra="forbid",
+        allow_inf_nan=False,
         json_schema_extra={
             "examples": [
                 {
@@ -148,7 +156,8 @@ class RunSpec(BaseModel):
         delay = info.data.get("delay")
         if cap is None or delay is None:
             return profile  # their own errors are reported
-        validate_values(profile.values(), force_cap=cap, delay=delay, field=None)
+        unit = "dN" if info.data.get("units") == "thesis" else "N"
+        validate_values(profile.values(), force_cap=cap, delay=delay, field=None, unit=unit)
         return profile
 
     # -- conversions --------------------------------------------------------
