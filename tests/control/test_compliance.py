@@ -75,7 +75,8 @@ def test_change_matches_each_case_of_eq68(sign2, sign1, a, b, m2, m1):
     assume(not (sign1 < 0 and v1 == 0.0) and not (sign2 < 0 and v2 == 0.0))
     c = ExponentialCompliance(a, b)
     expected = eq68_corrected(a, b, v2, v1)
-    atol = 1e-12 * max_deflection(c)
+    # The printed formulas take the log of a product near 1: they lose about 1e-16 / a mm.
+    atol = max(1e-12 * max_deflection(c), 1e-14 / a)
     assert_allclose(c.change(v2, v1), expected, rtol=1e-10, atol=atol)
     assert_allclose(c.change(np.array([v2]), np.array([v1])), [expected], rtol=1e-10, atol=atol)
 

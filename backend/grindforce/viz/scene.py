@@ -135,4 +135,9 @@ class ToolScene:
         return len(self.server.get_clients())
 
     def close(self):
-        self.server.stop()
+        # viser's server thread prints "Server stopped" to stdout; keep it out of our output.
+        import contextlib
+        import io
+
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.server.stop()
