@@ -37,6 +37,10 @@ def main(argv: list[str] | None = None) -> int:
     except CliError as exc:
         print(f"grindforce {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except (ValueError, ArithmeticError) as exc:
+        # A spec that validates but cannot be carried out (e.g. a force the model cannot invert).
+        print(f"grindforce {args.command}: error: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
 
