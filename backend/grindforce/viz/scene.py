@@ -141,3 +141,6 @@ class ToolScene:
 
         with contextlib.redirect_stdout(io.StringIO()):
             self.server.stop()
+            thread = getattr(getattr(self.server, "_websock_server", None), "_server_thread", None)
+            if thread is not None:
+                thread.join(timeout=10.0)
