@@ -1,0 +1,195 @@
+"""Open-loop identification experiments on the simulated plant, and the record they produce.
+
+Ordering. An identification run is open loop: at tick k the command u_k is sent
+and *then* the output z_k is sampled (the command goes out at k T and the
+response is measured after it). With :class:`~grindforce.control.plant.Plant`
+that is ``plant.send(u_k)`` followed by ``z_k = plant.sample()``, so a plant with
+``robot_delay`` D ticks gives z_k = u_(k-D): ``robot_delay_s = 0.1`` (3.571 ticks,
+Lagrange fractional delay) is table 3's 0.1 s model (*1) and 0.112 s (4 ticks)
+its 4-count model (*2). (A closed loop samples first and sends after, and sees
+one tick more; see :mod:`grindforce.control.plant`.)
+
+Outputs (``output``):
+
+* ``"position"``: the actual tool position (``plant.position``), the displacement
+  of section 3 (measured there by an accelerometer);
+* ``"acceleration"``: accelerometer samples in g synthesised from the position by
+  the central second difference (:func:`second_difference_g`), to exercise the
+  acceleration-to-displacement path of sections 3.3.1-3.3.2;
+* ``"force"``: the force sensor's reading in contact (sections 4 and 5).
+
+``measurement_noise`` adds seeded Gaussian noise to the output (in its units);
+in contact the plant's own sensor noise (``plant.noise_std``) applies as well.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..control import units as cu
+from ..control.plant import Plant
+from ..control.spec import PlantSpec
+from . import _checks
+from .excitation import Excitation, RandomExcitation, Units
+from .spectra import STANDARD_GRAVITY
+
+Output = Literal["position", "acceleration", "force"]
+
+
+class CellSetup(BaseModel):
+    """The simulated cell and what is measured; shared by every experiment and study spec."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: str | None = Field(None, max_length=200)
+    units: Units = Field("product", description="product: mm, N, g; thesis: counts, dN, g")
+    plant: PlantSpec = Field(default_factory=PlantSpec)
+    output: Output = Field("position", description="position (mm|counts), acceleration (g) or force (N|dN)")
+    measurement_noise: float = Field(0.0, ge=0, le=1e4, description="std of noise added to the output, its units")
+    noise_seed: int = Field(1, ge=0, description="seed of the measurement noise")
+    preload: float = Field(
+        0.0, ge=0, le=1e5,
+        description="contact force (N|dN) held by an offset before the input starts (section 4); 0 = just touching",
+    )
+    settle_ticks: int = Field(
+        0, ge=0, le=100_000, description="ticks of the input's tail run before recording starts (0: start from rest)"
+    )
+
+
+class ExperimentSpec(CellSetup):
+    """One open-loop experiment: a cell setup and an excitation."""
+
+    excitation: Excitation = Field(default_factory=RandomExcitation)
+
+
+def second_difference_g(position_mm: np.ndarray, period: float = cu.SAMPLE_PERIOD) -> np.ndarray:
+    """Accelerometer samples in g from positions in mm at ticks -1..N: (x[k+1] - 2 x[k] + x[k-1]) / T^2.
+
+    Returns N samples. The central difference has no phase shift and attenuates
+    by (sin(w T/2) / (w T/2))^2 relative to a true accelerometer; the exact
+    inverse is ``displacement_factor(sensor="second_difference")``.
+    """
+    x = np.asarray(position_mm, dtype=float)
+    return (x[2:] - 2.0 * x[1:-1] + x[:-2]) / period**2 / (STANDARD_GRAVITY * 1000.0)
+
+
+@dataclass
+class ExperimentRecord:
+    """Input and output records of one experiment (simulated or loaded from a file).
+
+    Attributes:
+        t: k T, s; shape (N,).
+        u: Commanded displacement sent at tick k (including any preload offset), mm or counts.
+        z: Measured output sampled after u_k was sent: position (mm|counts), acceleration (g)
+            or force (N|dN).
+        output: "position", "acceleration" or "force".
+        units: "product" or "thesis".
+        period: T, s.
+        offset: The preload offset included in u.
+        acceleration_sensor: For acceleration records, how the samples were made:
+            "second_difference" (synthesised) or "accelerometer" (a real sensor).
+        position, force: The simulator's truth (actual tool position, true force), or None.
+        source: The spec that produced it (dict), or a description of the file.
+    """
+
+    t: np.ndarray
+    u: np.ndarray
+    z: np.ndarray
+    output: Output
+    units: Units = "product"
+    period: float = cu.SAMPLE_PERIOD
+    offset: float = 0.0
+    acceleration_sensor: str | None = None
+    position: np.ndarray | None = None
+    force: np.ndarray | None = None
+    source: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_arrays(cls, u, z, *, output: Output, period: float = cu.SAMPLE_PERIOD, spec_units: Units = "product",
+                    t=None, source: dict | None = None) -> "ExperimentRecord":
+        """A record of measured data (e.g. from a CSV file); checks lengths and finiteness."""
+        u, z = _checks.pair(u, z, names=("u", output if output != "position" else "z"))
+        period = _checks.period(period)
+        t = np.arange(u.size) * period if t is None else _checks.signal("t", t)
+        if t.size != u.size:
+            raise _checks.SysidError(f"t: has {t.size} samples but u has {u.size}")
+        return cls(t=t, u=u, z=z, output=output, units=spec_units, period=period,
+                   acceleration_sensor="accelerometer" if output == "acceleration" else None,
+                   source=source or {"kind": "data"})
+
+    @property
+    def mm_per_unit(self) -> float:
+        """Size of the displacement unit, mm."""
+        return cu.MM_PER_COUNT if self.units == "thesis" else 1.0
+
+    def to_dict(self) -> dict:
+        return _checks.jsonable(
+            {
+                "t": self.t, "u": self.u, "z": self.z, "output": self.output, "units": self.units,
+                "period": self.period, "offset": self.offset, "acceleration_sensor": self.acceleration_sensor,
+                "position": self.position, "force": self.force, "source": self.source,
+            }
+        )
+
+
+def run_experiment(spec: ExperimentSpec) -> ExperimentRecord:
+    """Drive the simulated plant open loop with the spec's excitation (send u_k, then sample z_k)."""
+    cfg = spec.plant.build(spec.units)
+    mm = cu.counts_to_mm if spec.units == "thesis" else (lambda x: x)
+    newton = cu.dn_to_n if spec.units == "thesis" else (lambda x: x)
+    u = spec.excitation.values(spec.units)
+    offset_mm = cfg.gap + (float(cfg.compliance.deflection(newton(spec.preload))) if spec.preload > 0 else 0.0)
+    n, settle = u.size, spec.settle_ticks
+    cmd = offset_mm + mm(np.concatenate((np.take(u, np.arange(-settle, 0) % n), u, u[-1:])))
+
+    plant = Plant(cfg)
+    plant.reset(position=offset_mm)
+    pos = np.empty(cmd.size + 1)
+    meas = np.empty(cmd.size)
+    true = np.empty(cmd.size)
+    pos[0] = offset_mm  # the rest position before the first command
+    send, sample = plant.send, plant.sample
+    for k, c in enumerate(cmd.tolist()):
+        send(c)
+        meas[k] = sample(0.0)
+        pos[k + 1] = plant.position
+        true[k] = plant.force
+    # pos[i + 1] is the position at tick i of cmd; the record covers ticks settle .. settle + n - 1
+    position_mm = pos[settle + 1:settle + 1 + n]
+    if spec.output == "position":
+        z = position_mm.copy()
+    elif spec.output == "acceleration":
+        z = second_difference_g(pos[settle:settle + n + 2], cfg.period)
+    else:
+        z = meas[settle:settle + n].copy()
+    if spec.measurement_noise > 0:
+        noise = spec.measurement_noise
+        if spec.output == "position":
+            noise = mm(noise)
+        elif spec.output == "force":
+            noise = newton(noise)
+        z = z + noise * np.random.default_rng(spec.noise_seed).standard_normal(n)
+
+    to_spec_mm = cu.mm_to_counts if spec.units == "thesis" else (lambda x: x)
+    to_spec_n = cu.n_to_dn if spec.units == "thesis" else (lambda x: x)
+    if spec.output == "position":
+        z = to_spec_mm(z)
+    elif spec.output == "force":
+        z = to_spec_n(z)
+    return ExperimentRecord(
+        t=np.arange(n) * cfg.period,
+        u=to_spec_mm(cmd[settle:settle + n]),
+        z=z,
+        output=spec.output,
+        units=spec.units,
+        period=cfg.period,
+        offset=float(to_spec_mm(offset_mm)),
+        acceleration_sensor="second_difference" if spec.output == "acceleration" else None,
+        position=to_spec_mm(position_mm),
+        force=to_spec_n(true[settle:settle + n]),
+        source=spec.model_dump(mode="json"),
+    )
