@@ -291,12 +291,13 @@ class ComplianceFit:
 
 
 def _initial_guess(z: np.ndarray, f: np.ndarray) -> tuple[float, float]:
-    # F = b z + (a b / 2) z^2 + ...: a quadratic through the origin gives b and a
-    c1, c2 = np.linalg.lstsq(np.column_stack((z, z**2)), f, rcond=None)[0]
-    zmax = float(np.max(z))
-    if c1 > 0 and c2 > 0:
-        return 2.0 * c2 / c1, c1
-    return 1.0 / zmax, max(float(np.max(f)) / zmax / 2.0, 1e-12)
+    """Start for the fit: for each a on a log grid the best b is linear least squares; keep the best pair."""
+    a_grid = np.geomspace(1e-3, 20.0, 60) / float(np.max(z))
+    g = np.expm1(np.outer(a_grid, z)) / a_grid[:, None]  # F = b g(a)
+    b = np.maximum((g @ f) / np.einsum("ij,ij->i", g, g), 1e-12)
+    cost = np.sum((f - b[:, None] * g) ** 2, axis=1)
+    i = int(np.argmin(cost))
+    return float(a_grid[i]), float(b[i])
 
 
 def _least_squares(model, jac, x, f, p0, branch: str, confidence: float):

@@ -1,0 +1,183 @@
+"""``grindforce sysid frf|compliance``: identify the cell on the simulator or from recorded data (sections 3-5)."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import CliError
+
+CSV_HELP = """
+CSV files: a header row naming the columns, then one row per tick.
+  t      time, s (optional; the period is taken from it, else from --period)
+  u      commanded displacement (product units: mm; thesis units: counts)
+  and exactly one output column:
+  z      measured displacement (mm | counts)
+  force  measured force (N | dN)
+  accel  accelerometer output, g (converted with -1/omega^2, valid 0.6-10 Hz)
+"""
+
+
+def register(sub):
+    p = sub.add_parser("sysid", help="system identification: frequency response, delay, compliance",
+                       description="System identification of the cell (thesis sections 3-5).")
+    s = p.add_subparsers(dest="sysid_command", metavar="STUDY")
+    s.required = True
+
+    frf = s.add_parser(
+        "frf",
+        help="frequency response, coherence, sine tests and the delay fit",
+        description="Estimate the frequency response and coherence (averaged periodograms, Hamming, 50 % overlap), "
+        "the sine-test points (Fourier series) and a pure-delay fit, either by running an FrfStudySpec on the "
+        "simulator or from CSV files.",
+        epilog=CSV_HELP + "\nExample spec: "
+        + json.dumps({"units": "thesis", "plant": {"robot_delay_s": 0.1}, "output": "position",
+                      "random": {"gain": 50}, "sines": [{"samples_per_cycle": p} for p in (32, 16, 8, 4)]}),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    frf.add_argument("spec", nargs="?", help="FrfStudySpec JSON file ('-' = stdin); or use --csv")
+    frf.add_argument("--csv", metavar="FILE", help="random-input record to analyse")
+    frf.add_argument("--sine-csv", metavar="FILE", action="append", default=[],
+                     help="a sine-test record (repeatable)")
+    frf.add_argument("--segment", type=int, default=256, help="periodogram segment length L, samples (CSV)")
+    frf.add_argument("--threshold", type=float, default=0.9, help="coherence threshold of the fitted band (CSV)")
+    frf.add_argument("--band", type=float, nargs=2, metavar=("LOW", "HIGH"), help="valid band, Hz (CSV)")
+    frf.add_argument("--delay-hint", type=float, metavar="S", help="delay, s, to unwrap sine tests without a random record")
+    _common_args(frf)
+    frf.set_defaults(func=run_frf)
+
+    comp = s.add_parser(
+        "compliance",
+        help="force against displacement, eq. 25 fitted per branch and combined",
+        description="Fit F = (b/a)(exp(a z) - 1) to pairs {u_k, force_(k+n)}, split into increasing and decreasing "
+        "displacement, from a ComplianceStudySpec run on the simulator or from CSV files.",
+        epilog=CSV_HELP + "\nExample spec: "
+        + json.dumps({"units": "thesis", "plant": {"compliance": {"preset": "thesis-sec5"}, "noise_std": 5},
+                      "amplitudes": [50, 100, 150, 200]}),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    comp.add_argument("spec", nargs="?", help="ComplianceStudySpec JSON file ('-' = stdin); or use --csv")
+    comp.add_argument("--csv", metavar="FILE", action="append", default=[], help="a record with u and force (repeatable)")
+    comp.add_argument("--pair-delay", type=int, default=4, help="n: pair u_k with force_(k+n) (CSV)")
+    comp.add_argument("--transition", type=float, default=0.0,
+                      help="displacement after each reversal left out of the fits (CSV)")
+    _common_args(comp)
+    comp.set_defaults(func=run_compliance)
+
+
+def _common_args(p):
+    p.add_argument("--units", choices=("product", "thesis"), default="product", help="units of CSV data")
+    p.add_argument("--period", type=float, default=0.028, help="sample period T, s, for CSV data without t")
+    p.add_argument("--plot", metavar="OUT.png", help="write the figure")
+    p.add_argument("--records", action="store_true", help="include the input and output records in the JSON")
+    p.add_argument("--title", help="figure title")
+
+
+def _source(args):
+    if bool(args.spec) == bool(args.csv):
+        raise CliError("give either a spec file or --csv data (not both, not neither)")
+
+
+def read_record(path: str, *, spec_units: str, period: float, outputs=("z", "force", "accel")):
+    """An ExperimentRecord from a CSV file with columns t (optional), u and one output column."""
+    from ..sysid import ExperimentRecord, SysidError
+
+    p = Path(path)
+    if not p.is_file():
+        raise CliError(f"{path}: no such file")
+    with p.open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    if not rows:
+        raise CliError(f"{path}: empty file")
+    header = [h.strip().lower() for h in rows[0]]
+    if "u" not in header:
+        raise CliError(f"{path}: no 'u' column (header: {', '.join(header)})")
+    found = [c for c in outputs if c in header]
+    if len(found) != 1:
+        raise CliError(f"{path}: need exactly one output column of {', '.join(outputs)}; found {found or 'none'}")
+    cols = {name: i for i, name in enumerate(header)}
+    data = {}
+    for name in ["u", found[0]] + (["t"] if "t" in cols else []):
+        vals = []
+        for line, row in enumerate(rows[1:], start=2):
+            if not any(cell.strip() for cell in row):
+                continue
+            try:
+                vals.append(float(row[cols[name]]))
+            except (IndexError, ValueError):
+                raise CliError(f"{path}: line {line}, column {name!r}: not a number") from None
+        data[name] = np.asarray(vals)
+    output = {"z": "position", "force": "force", "accel": "acceleration"}[found[0]]
+    t = data.get("t")
+    if t is not None and t.size > 1:
+        dt = np.diff(t)
+        if np.any(dt <= 0):
+            raise CliError(f"{path}: column 't' must increase")
+        period = float(np.median(dt))
+    try:
+        return ExperimentRecord.from_arrays(data["u"], data[found[0]], output=output, period=period,
+                                            spec_units=spec_units, t=t, source={"kind": "csv", "path": str(path)})
+    except SysidError as exc:
+        raise CliError(f"{path}: {exc}") from None
+
+
+def _emit(result, args):
+    json.dump(result.to_dict(records=args.records), sys.stdout, allow_nan=False)
+    sys.stdout.write("\n")
+
+
+def run_frf(args) -> int:
+    from ..sysid import FrfStudySpec, SysidError, analyse_frf, run_frf_study
+    from ._common import load_model
+
+    if bool(args.spec) == bool(args.csv or args.sine_csv):
+        raise CliError("give either a spec file or --csv/--sine-csv data (not both, not neither)")
+    try:
+        if args.spec:
+            spec = load_model(FrfStudySpec, args.spec)
+            result = run_frf_study(spec)
+            title = args.title or spec.name
+        else:
+            rec = read_record(args.csv, spec_units=args.units, period=args.period) if args.csv else None
+            sines = [read_record(p, spec_units=args.units, period=args.period) for p in args.sine_csv]
+            result = analyse_frf(rec, sines, segment=args.segment, coherence_threshold=args.threshold,
+                                 valid_band=tuple(args.band) if args.band else None, delay_hint=args.delay_hint)
+            title = args.title
+    except SysidError as exc:
+        raise CliError(str(exc)) from None
+    if args.plot:
+        from ..sysid_plots import frf_plot
+
+        frf_plot(result, args.plot, title=title or "")
+    _emit(result, args)
+    return 0
+
+
+def run_compliance(args) -> int:
+    from ..sysid import ComplianceStudySpec, SysidError, analyse_compliance, run_compliance_study
+    from ._common import load_model
+
+    _source(args)
+    try:
+        if args.spec:
+            spec = load_model(ComplianceStudySpec, args.spec)
+            result = run_compliance_study(spec)
+            title = args.title or spec.name
+        else:
+            recs = [read_record(p, spec_units=args.units, period=args.period, outputs=("force",)) for p in args.csv]
+            result = analyse_compliance(recs, pair_delay=args.pair_delay, transition=args.transition,
+                                        labels=[Path(p).stem for p in args.csv])
+            title = args.title
+    except SysidError as exc:
+        raise CliError(str(exc)) from None
+    if args.plot:
+        from ..sysid_plots import compliance_plot
+
+        compliance_plot(result, args.plot, title=title or "")
+    _emit(result, args)
+    return 0
