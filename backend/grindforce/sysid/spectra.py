@@ -12,7 +12,7 @@ window (eq. 23, the periodic form 0.54 - 0.46 cos(2 pi n / L)), 50 % overlap.
 and is kept as the reference the scipy path is tested and benchmarked against.
 
 Spectral densities are one-sided, in (units)^2 / Hz; frequencies in Hz.
-Phase is reported unwrapped (anchored so the first bin of the coherent band lies
+Phase is reported unwrapped (across the coherent band, placed so that its trend at 0 Hz lies
 in (-180, 180] degrees) and in the thesis' display, which resets to 0 each time
 the lag passes -360 degrees (:func:`display_phase`).
 """
@@ -36,6 +36,8 @@ ACCELEROMETER_BAND = (0.6, 10.0)
 DEFAULT_SEGMENT = 256
 """L, samples: 7 segments of 1024 samples at 50 % overlap, bins 0.1395 Hz apart."""
 DEFAULT_COHERENCE_THRESHOLD = 0.9
+BAND_GAP = 2
+"""Bins below the threshold that may interrupt the coherent band without ending it."""
 
 Sensor = Literal["accelerometer", "second_difference"]
 
@@ -56,7 +58,8 @@ class FrequencyResponse:
         valid_band: (low, high) Hz outside which the estimate is not valid
             (e.g. 0.6-10 Hz for acceleration-derived responses), or None.
         band: (low, high) Hz: the longest run of bins (m >= 1) inside ``valid_band``
-            with coherence >= ``coherence_threshold``; None if there is none.
+            with coherence >= ``coherence_threshold`` (gaps of up to ``BAND_GAP`` bins
+            bridged, their bins left out); None if there is none.
         note: How the response was derived (e.g. "acceleration -> displacement").
     """
 
@@ -89,11 +92,11 @@ class FrequencyResponse:
         if self.valid_band is not None:
             lo, hi = self.valid_band
             ok &= (self.freqs >= lo) & (self.freqs <= hi)
-        return _longest_run(ok)
+        return _longest_run(ok, BAND_GAP)
 
     @property
     def in_band(self) -> np.ndarray:
-        """Boolean mask of the bins in :attr:`band`."""
+        """Boolean mask of the coherent band's bins (bins of a short gap inside it excluded)."""
         return self._band_mask()
 
     @property
@@ -102,12 +105,31 @@ class FrequencyResponse:
 
     @property
     def phase_deg(self) -> np.ndarray:
-        """Unwrapped phase, degrees, anchored at the first bin of the coherent band."""
-        ph = np.degrees(np.unwrap(np.angle(np.where(np.isfinite(self.h), self.h, 1.0))))
-        mask = self.in_band
-        anchor = int(np.argmax(mask)) if mask.any() else 1
-        ph -= 360.0 * np.round(ph[anchor] / 360.0)
-        return np.where(np.isfinite(self.h), ph, np.nan)
+        """Unwrapped phase, degrees.
+
+        The phase is unwrapped across the coherent band's bins only (noisy bins
+        cannot add spurious turns) and placed so that the band's straight-line
+        trend, extrapolated to 0 Hz, lies within (-180, 180] degrees (a plant with a
+        positive static gain, as every plant here). Bins outside the band take the
+        turn nearest to that trend. Without a band, plain unwrapping from the first bin.
+        """
+        finite = np.isfinite(self.h)
+        wrapped = np.degrees(np.angle(np.where(finite, self.h, 1.0)))
+        idx = np.flatnonzero(self.in_band)
+        if idx.size < 2:
+            ph = np.degrees(np.unwrap(np.radians(wrapped)))
+            ph -= 360.0 * np.round(ph[min(1, ph.size - 1)] / 360.0)
+            return np.where(finite, ph, np.nan)
+        f = self.freqs
+        band = np.degrees(np.unwrap(np.radians(wrapped[idx])))
+        slope, intercept = np.polyfit(f[idx], band, 1)
+        turns = 360.0 * np.round(intercept / 360.0)
+        band -= turns
+        intercept -= turns
+        trend = np.where((f >= f[idx[0]]) & (f <= f[idx[-1]]), np.interp(f, f[idx], band), intercept + slope * f)
+        ph = wrapped + 360.0 * np.round((trend - wrapped) / 360.0)
+        ph[idx] = band
+        return np.where(finite, ph, np.nan)
 
     @property
     def phase_display_deg(self) -> np.ndarray:
@@ -145,16 +167,17 @@ class FrequencyResponse:
         )
 
 
-def _longest_run(mask: np.ndarray) -> np.ndarray:
-    """Keep only the longest run of True in a 1-D boolean mask (the first one on a tie)."""
+def _longest_run(mask: np.ndarray, max_gap: int = 0) -> np.ndarray:
+    """Keep the True bins of the run with the most True bins, runs closer than ``max_gap`` + 1 bins merged."""
     out = np.zeros_like(mask)
-    if not mask.any():
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
         return out
-    padded = np.concatenate(([False], mask, [False])).astype(np.int8)
-    edges = np.flatnonzero(np.diff(padded))
-    starts, stops = edges[::2], edges[1::2]
+    breaks = np.flatnonzero(np.diff(idx) > max_gap + 1)
+    starts = np.concatenate(([0], breaks + 1))
+    stops = np.concatenate((breaks + 1, [idx.size]))
     i = int(np.argmax(stops - starts))
-    out[starts[i]:stops[i]] = True
+    out[idx[starts[i]:stops[i]]] = True
     return out
 
 
