@@ -416,11 +416,12 @@ def fit_compliance(u, force, *, pair_delay: int = 4, confidence: float = 0.95, t
     if transition > 0:
         keep &= distance_from_reversal(u)[:n] >= transition
     z, f, br = z[keep], f[keep], br[keep]
-    branches = {}
-    for name, sel in (("increasing", br > 0), ("decreasing", br < 0)):
+    sets = {"increasing": br > 0, "decreasing": br < 0}
+    for name, sel in sets.items():
         if sel.sum() < 4:
             raise SysidError(f"u: only {int(sel.sum())} pairs on the {name} branch; the input must rise and fall")
-        branches[name] = fit_branch(z[sel], f[sel], branch=name, confidence=confidence, spec_units=spec_units)
+    branches = {name: fit_branch(z[sel], f[sel], branch=name, confidence=confidence, spec_units=spec_units)
+                for name, sel in sets.items()}
     inc, dec = branches["increasing"], branches["decreasing"]
     comb = fit_hysteretic(z, f, br, confidence=confidence, spec_units=spec_units,
                           p0=((inc.a + dec.a) / 2, (inc.b + dec.b) / 2))
