@@ -38,12 +38,23 @@ class FrfStudySpec(CellSetup):
         }
     }
     random: RandomExcitation | None = Field(default_factory=RandomExcitation, description="null: sine tests only")
-    sines: list[SineExcitation] = Field(default_factory=table2_sines, max_length=64)
+    sines: list[SineExcitation] = Field(
+        default_factory=table2_sines, max_length=64,
+        description="default: table 2's four tests without contact; none in contact (their amplitudes are for free motion)",
+    )
     segment: int = Field(DEFAULT_SEGMENT, ge=4, le=65536, description="L, samples per periodogram segment")
     coherence_threshold: float = Field(DEFAULT_COHERENCE_THRESHOLD, gt=0, lt=1)
     valid_band: tuple[float, float] | None = Field(
         None, description="Hz; default: all bins (0.6-10 Hz for acceleration outputs)"
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_default_sines_in_contact(cls, data):
+        # table 2's amplitudes (up to 1626 counts, 51 mm) are for free motion, not against the work
+        if isinstance(data, dict) and data.get("output") == "force" and "sines" not in data:
+            data = {**data, "sines": []}
+        return data
 
     @model_validator(mode="after")
     def _something(self):
