@@ -6,7 +6,6 @@ from numpy.testing import assert_allclose
 from pydantic import ValidationError
 
 from grindforce.control import units
-from grindforce.control.plant import Plant
 from grindforce.sysid import ExperimentRecord, ExperimentSpec, SysidError, run_experiment
 from grindforce.sysid.experiment import second_difference_g
 

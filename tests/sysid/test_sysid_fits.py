@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from grindforce.control import units
@@ -147,3 +149,17 @@ def test_a_softening_curve_is_refused():
         fit_branch(z, np.sqrt(z))
     with pytest.raises(SysidError, match="z >= 0"):
         fit_branch(z - 1, z)
+
+
+@settings(max_examples=30, deadline=None)
+@given(a=st.floats(0.002, 0.03), b=st.floats(0.05, 1.0), amplitude=st.floats(40.0, 300.0),
+       delay=st.integers(0, 6))
+def test_noise_free_eq_24_data_gives_back_any_compliance(a, b, amplitude, delay):
+    k = np.arange(1024)
+    u = amplitude * (1 - np.cos(2 * np.pi * 0.13951 * k * 0.028))
+    f = np.zeros_like(u)
+    f[delay:] = (b / a) * np.expm1(a * u[: u.size - delay])
+    fit = fit_compliance(u, f, pair_delay=delay, spec_units="thesis")
+    for branch in (fit.increasing, fit.decreasing, fit.combined):
+        assert_allclose((branch.a, branch.b), (a, b), rtol=1e-6)
+    assert abs(fit.combined.beta) < 1e-8

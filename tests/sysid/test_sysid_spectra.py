@@ -120,3 +120,12 @@ def test_acceleration_response_is_converted_and_its_band_reported():
 def test_bad_data_gets_a_clear_error(u, z, kw, message):
     with pytest.raises(SysidError, match=message):
         frequency_response(u, z, **kw)
+
+
+@given(st.floats(-5000, 5000))
+def test_display_phase_is_the_same_angle_and_never_below_minus_360(phase):
+    shown = float(display_phase(phase))
+    assert (shown - phase) % 360 == pytest.approx(0, abs=1e-6) or (shown - phase) % 360 == pytest.approx(360, abs=1e-6)
+    assert shown > -360
+    if phase <= 0:
+        assert shown <= 0

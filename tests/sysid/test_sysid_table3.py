@@ -119,3 +119,10 @@ def test_with_roll_off_the_magnitudes_follow_the_plant():
     assert ro.reference_gain == pytest.approx(ref, rel=0.03)
     assert_allclose(np.interp(8.93, ro.freqs, ro.relative), abs(plant.frequency_response([8.93])[0]) / ref, atol=0.05)
     assert 3.0 < ro.minus_3db < 5.5
+
+
+def test_too_much_noise_leaves_the_fits_out_with_a_note():
+    result = run_frf_study(FrfStudySpec(units="thesis", output="acceleration", measurement_noise=0.5, sines=[]))
+    assert result.delay is None and result.roll_off is None
+    assert any("coherence" in n and "0.9" in n for n in result.notes)
+    assert result.response is not None  # the estimate itself is still reported

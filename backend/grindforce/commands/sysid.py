@@ -127,6 +127,8 @@ def read_record(path: str, *, spec_units: str, period: float, outputs=("z", "for
 
 
 def _emit(result, args):
+    for note in getattr(result, "notes", ()):
+        print(f"grindforce sysid: note: {note}", file=sys.stderr)
     json.dump(result.to_dict(records=args.records), sys.stdout, allow_nan=False)
     sys.stdout.write("\n")
 

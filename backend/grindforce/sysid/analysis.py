@@ -46,13 +46,14 @@ class FrfAnalysis:
     Attributes:
         response: Random-input estimate (output displacement or force per unit of
             commanded displacement), or None without a random record.
-        delay: Pure delay fitted to ``response``'s coherent band (None without one).
-        roll_off: Magnitude above 3 Hz (None if the band does not reach below 3 Hz).
+        delay: Pure delay fitted to ``response``'s coherent band (None without one; see ``notes``).
+        roll_off: Magnitude above 3 Hz (None if the band does not reach below 3 Hz; see ``notes``).
         sines: One :class:`SineResponse` per sine record, phase unwrapped next to
             ``response`` (or a delay hint, or each other), lowest frequency first.
         sine_delay: Pure delay fitted to the sine points (None with fewer than 2).
         comparison: Per sine frequency: the sine test, the random-input estimate and
             table 3's models (the figures' crosses against the curves).
+        notes: Why a fit is missing (e.g. no bin reached the coherence threshold).
     """
 
     response: FrequencyResponse | None
@@ -65,9 +66,11 @@ class FrfAnalysis:
     units: str
     record: ExperimentRecord | None = None
     sine_records: list[ExperimentRecord] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
     def to_dict(self, *, records: bool = True) -> dict:
         d = {
+            "notes": self.notes,
             "output": self.output,
             "units": self.units,
             "response": self.response.to_dict() if self.response else None,
@@ -124,19 +127,25 @@ def analyse_frf(
         if r.units != first.units or r.output != first.output:
             raise SysidError("sine_records: every record must have the same units and output as the first")
     response = delay = ro = None
+    notes: list[str] = []
     if record is not None:
         response = response_of(record, segment=segment, coherence_threshold=coherence_threshold,
                                valid_band=valid_band)
-        delay = fit_delay(response, period=record.period)
-        below = response.in_band & (response.freqs < 3.0)
-        ro = roll_off(response) if below.any() else None
+        try:
+            delay = fit_delay(response, period=record.period)
+        except SysidError as exc:
+            notes.append(f"no delay fit: {exc}")
+        try:
+            ro = roll_off(response)
+        except SysidError as exc:
+            notes.append(f"no roll-off: {exc}")
 
     tests = sorted(((sine_of(r), r) for r in sine_records), key=lambda sr: sr[0].frequency)
     sines = [s for s, _ in tests]
     recs = [r for _, r in tests]
     if response is not None:
         for s in sines:
-            s.phase_near(_unwrapped_at(response, s.frequency))
+            s.phase_near(float(response.at(s.frequency)[1]))
     elif delay_hint is not None:
         for s in sines:
             s.phase_near(float(delay_phase(s.frequency, delay_hint)))
@@ -158,18 +167,12 @@ def analyse_frf(
                        for name, tau in TABLE3_MODELS.items()},
         }
         if response is not None:
-            row["response"] = {"magnitude": float(np.interp(s.frequency, response.freqs, response.magnitude)),
-                               "phase_deg": _unwrapped_at(response, s.frequency)}
+            mag, phase = response.at(s.frequency)
+            row["response"] = {"magnitude": float(mag), "phase_deg": float(phase)}
         comparison.append(row)
     return FrfAnalysis(response=response, delay=delay, roll_off=ro, sines=sines, sine_delay=sine_delay,
                        comparison=comparison, output=first.output, units=first.units, record=record,
-                       sine_records=list(recs))
-
-
-def _unwrapped_at(fr: FrequencyResponse, f: float) -> float:
-    ph = fr.phase_deg
-    ok = np.isfinite(ph)
-    return float(np.interp(f, fr.freqs[ok], ph[ok]))
+                       sine_records=list(recs), notes=notes)
 
 
 @dataclass

@@ -136,12 +136,12 @@ class FrequencyResponse:
         """Phase as the thesis' figures show it (reset to 0 after -360 degrees)."""
         return display_phase(self.phase_deg)
 
-    def at(self, freqs_hz) -> np.ndarray:
-        """Complex response at ``freqs_hz`` (linear interpolation of magnitude and unwrapped phase)."""
+    def at(self, freqs_hz) -> tuple[np.ndarray, np.ndarray]:
+        """(magnitude, unwrapped phase in degrees) at ``freqs_hz``, linearly interpolated between finite bins."""
         f = np.asarray(freqs_hz, dtype=float)
-        mag = np.interp(f, self.freqs, self.magnitude)
-        ph = np.interp(f, self.freqs, np.nan_to_num(self.phase_deg))
-        return mag * np.exp(1j * np.radians(ph))
+        ok = np.isfinite(self.h)
+        return (np.interp(f, self.freqs[ok], self.magnitude[ok]),
+                np.interp(f, self.freqs[ok], self.phase_deg[ok]))
 
     def to_dict(self) -> dict:
         return _checks.jsonable(
