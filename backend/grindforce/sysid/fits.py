@@ -1,7 +1,8 @@
 """Model fits: the delay (section 3.4, table 3), the magnitude roll-off (section 4.1), the compliance (section 5).
 
 * :func:`fit_delay`: least squares of a pure delay, phase = -360 f tau degrees, to
-  the unwrapped phase inside the coherent band; tau in s, the nearest whole
+  the unwrapped phase inside the coherent band (each bin weighted by the inverse
+  variance of its phase estimate, from the coherence); tau in s, the nearest whole
   number of ticks, the residual, and table 3's 0.1 s (*1) and 0.112 s (*2)
   models compared over the same band.
 * :func:`roll_off`: the measured magnitude above 3 Hz relative to the gain below,
@@ -9,8 +10,9 @@
 * :func:`fit_compliance`: ordered pairs {u_k, F_(k+n)} split into increasing and
   decreasing displacement, F = (b/a)(exp(a z) - 1) (eq. 25) fitted to each and
   to both by nonlinear least squares (:func:`scipy.optimize.curve_fit`), with
-  t-distribution confidence intervals from the covariance, and the hysteresis
-  between the branch fits.
+  t-distribution confidence intervals from the covariance. The combined fit
+  carries a hysteresis factor (1 + beta s), s = +1 loading and -1 unloading, so
+  its a and b are the mid-line between the branches whatever the hysteresis.
 """
 
 from __future__ import annotations
