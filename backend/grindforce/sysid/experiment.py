@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ..control import units as cu
 from ..control.plant import Plant
@@ -58,6 +58,15 @@ class CellSetup(BaseModel):
     settle_ticks: int = Field(
         0, ge=0, le=100_000, description="ticks of the input's tail run before recording starts (0: start from rest)"
     )
+
+    @model_validator(mode="after")
+    def _plant_buildable(self):
+        # PlantSpec checks its fields one by one; PlantConfig checks how they combine
+        try:
+            self.plant.build(self.units)
+        except ValueError as exc:
+            raise ValueError(f"plant: {exc}") from None
+        return self
 
 
 class ExperimentSpec(CellSetup):
