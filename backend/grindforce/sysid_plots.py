@@ -29,6 +29,13 @@ def _units(units: str, output: str) -> tuple[str, str]:
     return disp, "magnitude (displacement/displacement)"
 
 
+def _break_at_resets(f, phase):
+    """Insert NaN where the displayed phase jumps by more than 180 degrees, so no line joins -360 to 0."""
+    f, phase = np.asarray(f, dtype=float), np.asarray(phase, dtype=float)
+    jumps = np.flatnonzero(np.abs(np.diff(phase)) > 180.0) + 1
+    return np.insert(f, jumps, np.nan), np.insert(phase, jumps, np.nan)
+
+
 def frf_plot(analysis: FrfAnalysis, path, title: str = ""):
     """Frequency response and coherence with the sine tests as crosses; returns ``path``."""
     fr = analysis.response
@@ -39,7 +46,8 @@ def frf_plot(analysis: FrfAnalysis, path, title: str = ""):
     if fr is not None:
         f = fr.freqs[1:]
         ax_m.plot(f, fr.magnitude[1:], color="0.15", lw=1.1, label="random input")
-        ax_p.plot(f, fr.phase_display_deg[1:], color="0.15", lw=1.1, label="random input")
+        fp, pp = _break_at_resets(f, fr.phase_display_deg[1:])
+        ax_p.plot(fp, pp, color="0.15", lw=1.1, label="random input")
         ax_c.plot(f, fr.coherence[1:], color="0.15", lw=1.1)
         ax_c.axhline(fr.coherence_threshold, color="tab:red", lw=0.7, ls=":")
         for ax in (ax_m, ax_p, ax_c):
@@ -52,7 +60,7 @@ def frf_plot(analysis: FrfAnalysis, path, title: str = ""):
     if analysis.delay is not None:
         d = analysis.delay
         grid = np.linspace(0, nyquist, 400)
-        ax_p.plot(grid, display_phase(delay_phase(grid, d.tau)), color="tab:blue", lw=0.8, ls="--",
+        ax_p.plot(*_break_at_resets(grid, display_phase(delay_phase(grid, d.tau))), color="tab:blue", lw=0.8, ls="--",
                   label=f"fitted delay {1000 * d.tau:.1f} ms = {d.tau_ticks:.2f} ticks (nearest {d.ticks})")
     if analysis.sines:
         sf = [s.frequency for s in analysis.sines]
