@@ -3,3 +3,26 @@
 
 class CliError(Exception):
     """A user error on the command line: printed as one line on stderr, exit code 2."""
+
+
+class NotFoundError(LookupError):
+    """A stored object does not exist (HTTP 404 at the route edge)."""
+
+
+class ConflictError(RuntimeError):
+    """The request contradicts the stored state: a name taken, an object in use, a read-only preset,
+    a pass already running (HTTP 409 at the route edge)."""
+
+
+class FieldError(ValueError):
+    """A value that passed its type check but cannot be used (HTTP 422 at the route edge).
+
+    Attributes:
+        field: Where the value is, as a path of names (e.g. ``("profile",)``).
+        reason: Why it cannot be used.
+    """
+
+    def __init__(self, field: str | tuple[str | int, ...], reason: str):
+        self.field = (field,) if isinstance(field, str) else tuple(field)
+        self.reason = reason
+        super().__init__(f"{'.'.join(map(str, self.field))}: {reason}")

@@ -1,0 +1,155 @@
+"""The server's one validated settings object.
+
+Sources, highest priority first: keyword arguments, ``GRINDFORCE_*`` environment
+variables (nested fields with ``__``, e.g. ``GRINDFORCE_LIMITS__FORCE_CAP=40``),
+then an optional TOML or JSON file named by ``GRINDFORCE_CONFIG`` or passed to
+:func:`load_settings` (``--config`` on the command line). Example file::
+
+    database_url = "postgresql+psycopg://grindforce@db/grindforce"
+    port = 8080
+
+    [cell]
+    backend = "simulated"
+    options = { noise_std = 0.2 }
+
+    [limits]
+    force_cap = 40.0
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic_settings import (
+    BaseSettings,
+    JsonConfigSettingsSource,
+    PydanticBaseSettingsSource,
+    SettingsConfigDict,
+    TomlConfigSettingsSource,
+)
+
+from .control.spec import DEFAULT_FORCE_CAP
+
+CellBackend = Literal["simulated", "valii", "kuka_rsi"]
+
+DEFAULT_DATA_DIR = Path("data")
+
+
+class CellSettings(BaseModel):
+    """Which cell the loop worker drives, and how."""
+
+    model_config = ConfigDict(extra="forbid")
+    enabled: bool = Field(True, description="start the loop worker; false serves stored data only (review, tests)")
+    backend: CellBackend = Field("simulated", description="simulated plant, VAL-II + Astek, or KUKA RSI")
+    options: dict[str, Any] = Field(
+        default_factory=dict,
+        description="backend options: for the simulator a PlantSpec (see grindforce.control.spec); "
+        "for hardware the port or address, baud rate, timeouts",
+    )
+
+
+class SafetyLimits(BaseModel):
+    """Defaults of the safety supervisor (checked in the worker before every send); engineers may change them."""
+
+    model_config = ConfigDict(extra="forbid")
+    force_cap: float = Field(DEFAULT_FORCE_CAP, gt=0, le=1e4, description="N: trip above it; no reference above it")
+    max_step: float = Field(0.5, gt=0, le=100, description="mm: largest change of the correction in one tick")
+    max_correction: float = Field(10.0, gt=0, le=1000, description="mm: largest total correction either way")
+    stale_ticks: int = Field(3, ge=1, le=1000, description="ticks in a row without a fresh force sample before a trip")
+    max_overrun_ms: float = Field(14.0, gt=0, le=1000, description="ms a tick may be late before a trip")
+
+
+class AuthSettings(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    bootstrap_admin: bool = Field(
+        True, description="on an empty database, create an admin and print its token once with a login address"
+    )
+    public_url: str | None = Field(
+        None, description="address printed for the login link (default http://HOST:PORT)"
+    )
+    token_ttl_days: float | None = Field(None, gt=0, description="default lifetime of new tokens; none = no expiry")
+
+
+class Settings(BaseSettings):
+    """Everything the server reads at startup."""
+
+    model_config = SettingsConfigDict(
+        env_prefix="GRINDFORCE_", env_nested_delimiter="__", extra="forbid", validate_default=True
+    )
+
+    database_url: str = Field(
+        f"sqlite:///{DEFAULT_DATA_DIR / 'grindforce.db'}",
+        description="any SQLAlchemy URL; the default is a SQLite file (WAL mode) under ./data",
+    )
+    host: str = Field("127.0.0.1", description="address to listen on; keep it local unless a proxy fronts it")
+    port: int = Field(8000, ge=1, le=65535)
+    migrate_on_start: bool = Field(True, description="apply pending migrations at startup (else refuse to start)")
+    log_level: Literal["critical", "error", "warning", "info", "debug"] = "info"
+    trace_flush_s: float = Field(0.5, gt=0, le=1.0, description="s: samples reach the database at most this late")
+    frontend_dir: Path | None = Field(None, description="the console's static files (default: the repo's frontend/)")
+    cell: CellSettings = Field(default_factory=CellSettings)
+    limits: SafetyLimits = Field(default_factory=SafetyLimits)
+    auth: AuthSettings = Field(default_factory=AuthSettings)
+
+    @field_validator("database_url")
+    @classmethod
+    def _url(cls, v: str) -> str:
+        from sqlalchemy.engine import make_url
+        from sqlalchemy.exc import ArgumentError
+
+        try:
+            make_url(v)
+        except ArgumentError as exc:
+            raise ValueError(f"not a SQLAlchemy database URL: {exc}") from None
+        return v
+
+    @property
+    def base_url(self) -> str:
+        if self.auth.public_url:
+            return self.auth.public_url.rstrip("/")
+        host = "127.0.0.1" if self.host in ("0.0.0.0", "::", "") else self.host
+        return f"http://{host}:{self.port}"
+
+    @classmethod
+    def settings_customise_sources(
+        cls,
+        settings_cls: type[BaseSettings],
+        init_settings: PydanticBaseSettingsSource,
+        env_settings: PydanticBaseSettingsSource,
+        dotenv_settings: PydanticBaseSettingsSource,
+        file_secret_settings: PydanticBaseSettingsSource,
+    ):
+        sources = [init_settings, env_settings]
+        if settings_cls.model_config.get("toml_file"):
+            sources.append(TomlConfigSettingsSource(settings_cls))
+        if settings_cls.model_config.get("json_file"):
+            sources.append(JsonConfigSettingsSource(settings_cls))
+        return tuple(sources)
+
+
+def load_settings(config_file: str | os.PathLike | None = None, **overrides) -> Settings:
+    """The settings from overrides, the environment and the optional file.
+
+    Raises:
+        FileNotFoundError: the named file does not exist.
+        ValueError: its suffix is not .toml or .json.
+        pydantic.ValidationError: a value is invalid (the error names the field).
+    """
+    path = config_file or os.environ.get("GRINDFORCE_CONFIG")
+    if not path:
+        return Settings(**overrides)
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"settings file {path} does not exist")
+    key = {".toml": "toml_file", ".json": "json_file"}.get(path.suffix.lower())
+    if key is None:
+        raise ValueError(f"settings file {path}: use a .toml or .json file")
+
+    class FileSettings(Settings):
+        model_config = SettingsConfigDict(**{key: path})
+
+    FileSettings.__name__ = "Settings"
+    return FileSettings(**overrides)

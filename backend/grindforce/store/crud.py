@@ -1,0 +1,526 @@
+"""Reading and writing stored objects. Every function takes the session and keyword arguments.
+
+Functions add and flush; the caller commits (so a change and its audit event are one
+transaction). They raise :class:`~grindforce.errors.NotFoundError`,
+:class:`~grindforce.errors.ConflictError` or :class:`~grindforce.errors.FieldError`,
+never HTTP errors.
+"""
+
+from __future__ import annotations
+
+import hmac
+from datetime import datetime
+from typing import Any, Sequence, TypeVar
+
+from pydantic import TypeAdapter
+from sqlalchemy import ColumnElement, func, select, update
+from sqlalchemy.orm import Session
+
+from ..control.compliance import PRESETS, ExponentialCompliance
+from ..control.laws.params import LawParams
+from ..control.profiles import Profile, ProfileError, validate_values
+from ..control.units import THESIS_DELAY_TICKS
+from ..errors import ConflictError, FieldError, NotFoundError
+from . import tokens as tok
+from .models import (
+    ApiToken,
+    AuditEvent,
+    Base,
+    ComplianceModel,
+    ControllerConfig,
+    Profile as ProfileRow,
+    Role,
+    Run,
+    RunStatus,
+    SysidExperiment,
+    User,
+    utcnow,
+)
+
+M = TypeVar("M", bound=Base)
+
+PROFILE = TypeAdapter(Profile)
+LAW = TypeAdapter(LawParams)
+
+
+# -- shared helpers ---------------------------------------------------------------------------
+def _get(session: Session, model: type[M], id: int, what: str) -> M:
+    row = session.get(model, id)
+    if row is None:
+        raise NotFoundError(f"{what} {id} does not exist")
+    return row
+
+
+def _name_free(session: Session, model: type[Base], name: str, what: str, exclude_id: int | None = None) -> None:
+    q = select(model.id).where(model.name == name)
+    if exclude_id is not None:
+        q = q.where(model.id != exclude_id)
+    if session.scalar(q) is not None:
+        raise ConflictError(f"a {what} named {name!r} exists already")
+
+
+def _page(session: Session, model: type[M], where: Sequence[ColumnElement[bool]], order, offset: int, limit: int):
+    total = session.scalar(select(func.count()).select_from(model).where(*where)) or 0
+    rows = session.scalars(select(model).where(*where).order_by(*order).offset(offset).limit(limit)).all()
+    return list(rows), int(total)
+
+
+def _refuse_if_used(session: Session, column, id: int, what: str) -> None:
+    n = session.scalar(select(func.count()).select_from(Run).where(column == id)) or 0
+    if n:
+        raise ConflictError(f"{what} {id} is used by {n} run{'s' if n > 1 else ''}; it cannot be deleted")
+
+
+# -- users and tokens -------------------------------------------------------------------------
+def count_users(session: Session) -> int:
+    return int(session.scalar(select(func.count()).select_from(User)) or 0)
+
+
+def create_user(session: Session, *, name: str, role: Role) -> User:
+    _name_free(session, User, name, "user")
+    user = User(name=name, role=Role(role))
+    session.add(user)
+    session.flush()
+    return user
+
+
+def get_user(session: Session, *, user_id: int) -> User:
+    return _get(session, User, user_id, "user")
+
+
+def list_users(session: Session) -> list[User]:
+    return list(session.scalars(select(User).order_by(User.id)))
+
+
+def _active_admins(session: Session) -> int:
+    q = select(func.count()).select_from(User).where(User.role == Role.admin, User.active.is_(True))
+    return int(session.scalar(q) or 0)
+
+
+def update_user(session: Session, *, user: User, role: Role | None = None, active: bool | None = None) -> User:
+    """Change a user's role or disable them; the last active admin stays an active admin."""
+    losing_admin = user.role == Role.admin and user.active and (
+        (role is not None and Role(role) != Role.admin) or active is False
+    )
+    if losing_admin and _active_admins(session) <= 1:
+        raise ConflictError(f"user {user.name!r} is the last active admin")
+    if role is not None:
+        user.role = Role(role)
+    if active is not None:
+        user.active = active
+    session.flush()
+    return user
+
+
+def issue_token(
+    session: Session, *, user: User, label: str = "", expires_at: datetime | None = None
+) -> tuple[ApiToken, str]:
+    """A new token for ``user``; returns the row and the token itself (shown once, never stored)."""
+    secret = tok.new_token()
+    row = ApiToken(
+        user=user, prefix=tok.lookup_prefix(secret), sha256=tok.hash_token(secret), label=label, expires_at=expires_at
+    )
+    session.add(row)
+    session.flush()
+    return row, secret
+
+
+def get_token(session: Session, *, token_id: int) -> ApiToken:
+    return _get(session, ApiToken, token_id, "token")
+
+
+def list_tokens(session: Session, *, user_id: int | None = None) -> list[ApiToken]:
+    q = select(ApiToken).order_by(ApiToken.id)
+    if user_id is not None:
+        q = q.where(ApiToken.user_id == user_id)
+    return list(session.scalars(q))
+
+
+def revoke_token(session: Session, *, token: ApiToken) -> ApiToken:
+    if token.revoked_at is not None:
+        raise ConflictError(f"token {token.id} is revoked already")
+    token.revoked_at = utcnow()
+    session.flush()
+    return token
+
+
+def authenticate(session: Session, *, secret: str, touch: bool = True) -> ApiToken | None:
+    """The live token matching ``secret`` (not revoked, not expired, its user active), or None."""
+    prefix = tok.lookup_prefix(secret)
+    if prefix is None:
+        return None
+    digest = tok.hash_token(secret)
+    now = utcnow()
+    for row in session.scalars(select(ApiToken).where(ApiToken.prefix == prefix)):
+        if not hmac.compare_digest(row.sha256, digest):
+            continue
+        if row.revoked_at is not None or (row.expires_at is not None and row.expires_at <= now):
+            return None
+        if not row.user.active:
+            return None
+        if touch:
+            row.last_used_at = now
+            session.flush()
+        return row
+    return None
+
+
+# -- profiles ---------------------------------------------------------------------------------
+def profile_model(row: ProfileRow) -> Profile:
+    """The stored profile as its pydantic model of :mod:`grindforce.control.profiles`."""
+    return PROFILE.validate_python({"kind": row.kind, **row.params})
+
+
+def check_profile(profile: Profile, *, force_cap: float, delay: int = THESIS_DELAY_TICKS) -> None:
+    """Refuse a profile that cannot run on this cell (above its force cap, negative, too short)."""
+    try:
+        validate_values(profile.values(), force_cap=force_cap, delay=delay, field=None)
+    except ProfileError as exc:
+        raise FieldError("profile", str(exc)) from None
+
+
+def _profile_params(profile: Profile) -> dict[str, Any]:
+    data = profile.model_dump(mode="json", by_alias=True)
+    data.pop("kind")
+    return data
+
+
+def create_profile(
+    session: Session, *, name: str, profile: Profile, description: str = "", force_cap: float
+) -> ProfileRow:
+    check_profile(profile, force_cap=force_cap)
+    _name_free(session, ProfileRow, name, "profile")
+    row = ProfileRow(name=name, description=description, kind=profile.kind, params=_profile_params(profile))
+    session.add(row)
+    session.flush()
+    return row
+
+
+def get_profile(session: Session, *, profile_id: int) -> ProfileRow:
+    return _get(session, ProfileRow, profile_id, "profile")
+
+
+def list_profiles(session: Session, *, kind: str | None = None, offset: int = 0, limit: int = 100):
+    where = [ProfileRow.kind == kind] if kind else []
+    return _page(session, ProfileRow, where, [ProfileRow.name], offset, limit)
+
+
+def update_profile(
+    session: Session,
+    *,
+    row: ProfileRow,
+    force_cap: float,
+    name: str | None = None,
+    description: str | None = None,
+    profile: Profile | None = None,
+) -> ProfileRow:
+    if name is not None and name != row.name:
+        _name_free(session, ProfileRow, name, "profile", exclude_id=row.id)
+        row.name = name
+    if description is not None:
+        row.description = description
+    if profile is not None:
+        check_profile(profile, force_cap=force_cap)
+        row.kind, row.params = profile.kind, _profile_params(profile)
+    session.flush()
+    return row
+
+
+def delete_profile(session: Session, *, row: ProfileRow) -> None:
+    _refuse_if_used(session, Run.profile_id, row.id, "profile")
+    session.delete(row)
+    session.flush()
+
+
+# -- compliance models ------------------------------------------------------------------------
+def seed_compliance_presets(session: Session) -> int:
+    """Store every thesis preset of :data:`grindforce.control.compliance.PRESETS` not stored yet; return how many."""
+    have = set(session.scalars(select(ComplianceModel.name)))
+    added = 0
+    for name, (a_count, b_dn, where) in PRESETS.items():
+        if name in have:
+            continue
+        m = ExponentialCompliance.from_thesis(a_count, b_dn)
+        session.add(
+            ComplianceModel(
+                name=name,
+                a=m.a,
+                b=m.b,
+                branches="symmetric",
+                source="thesis",
+                builtin=True,
+                description=f"a = {a_count:g} 1/count, b = {b_dn:g} dN/count: {where}",
+            )
+        )
+        added += 1
+    session.flush()
+    return added
+
+
+def create_compliance_model(
+    session: Session, *, name: str, a: float, b: float, branches: str = "symmetric", source: str = "user",
+    description: str = "",
+) -> ComplianceModel:
+    _name_free(session, ComplianceModel, name, "compliance model")
+    row = ComplianceModel(name=name, a=a, b=b, branches=branches, source=source, description=description)
+    session.add(row)
+    session.flush()
+    return row
+
+
+def get_compliance_model(session: Session, *, model_id: int) -> ComplianceModel:
+    return _get(session, ComplianceModel, model_id, "compliance model")
+
+
+def list_compliance_models(session: Session, *, source: str | None = None, offset: int = 0, limit: int = 100):
+    where = [ComplianceModel.source == source] if source else []
+    return _page(session, ComplianceModel, where, [ComplianceModel.builtin.desc(), ComplianceModel.name], offset, limit)
+
+
+def _writable(row: ComplianceModel) -> None:
+    if row.builtin:
+        raise ConflictError(f"compliance model {row.name!r} is a thesis preset and read-only; store a copy instead")
+
+
+def update_compliance_model(session: Session, *, row: ComplianceModel, **changes: Any) -> ComplianceModel:
+    _writable(row)
+    if changes.get("name") not in (None, row.name):
+        _name_free(session, ComplianceModel, changes["name"], "compliance model", exclude_id=row.id)
+    for key, value in changes.items():
+        if value is not None:
+            setattr(row, key, value)
+    session.flush()
+    return row
+
+
+def delete_compliance_model(session: Session, *, row: ComplianceModel) -> None:
+    _writable(row)
+    _refuse_if_used(session, Run.compliance_model_id, row.id, "compliance model")
+    session.delete(row)
+    session.flush()
+
+
+# -- controller configurations ----------------------------------------------------------------
+def law_model(row: ControllerConfig) -> LawParams:
+    return LAW.validate_python({"kind": row.law, **row.params})
+
+
+def _law_params(law: LawParams) -> dict[str, Any]:
+    data = law.model_dump(mode="json")
+    data.pop("kind")
+    return data
+
+
+def create_controller_config(
+    session: Session, *, name: str, law: LawParams, description: str = ""
+) -> ControllerConfig:
+    _name_free(session, ControllerConfig, name, "controller configuration")
+    row = ControllerConfig(name=name, description=description, law=law.kind, params=_law_params(law))
+    session.add(row)
+    session.flush()
+    return row
+
+
+def get_controller_config(session: Session, *, config_id: int) -> ControllerConfig:
+    return _get(session, ControllerConfig, config_id, "controller configuration")
+
+
+def list_controller_configs(session: Session, *, law: str | None = None, offset: int = 0, limit: int = 100):
+    where = [ControllerConfig.law == law] if law else []
+    return _page(session, ControllerConfig, where, [ControllerConfig.name], offset, limit)
+
+
+def update_controller_config(
+    session: Session, *, row: ControllerConfig, name: str | None = None, description: str | None = None,
+    law: LawParams | None = None,
+) -> ControllerConfig:
+    if name is not None and name != row.name:
+        _name_free(session, ControllerConfig, name, "controller configuration", exclude_id=row.id)
+        row.name = name
+    if description is not None:
+        row.description = description
+    if law is not None:
+        row.law, row.params = law.kind, _law_params(law)
+    session.flush()
+    return row
+
+
+def delete_controller_config(session: Session, *, row: ControllerConfig) -> None:
+    _refuse_if_used(session, Run.controller_config_id, row.id, "controller configuration")
+    session.delete(row)
+    session.flush()
+
+
+# -- runs -------------------------------------------------------------------------------------
+def create_run(
+    session: Session,
+    *,
+    spec: dict[str, Any],
+    limits: dict[str, Any],
+    law: str,
+    ticks: int,
+    name: str = "",
+    cell: str = "simulated",
+    profile_id: int | None = None,
+    controller_config_id: int | None = None,
+    compliance_model_id: int | None = None,
+    created_by_id: int | None = None,
+) -> Run:
+    """A new run in status ``created``; ``spec`` is the RunSpec snapshot (JSON, product units)."""
+    row = Run(
+        name=name, spec=spec, limits=limits, law=law, ticks=ticks, cell=cell, profile_id=profile_id,
+        controller_config_id=controller_config_id, compliance_model_id=compliance_model_id,
+        created_by_id=created_by_id, status=RunStatus.created,
+    )
+    session.add(row)
+    session.flush()
+    return row
+
+
+def get_run(session: Session, *, run_id: int) -> Run:
+    return _get(session, Run, run_id, "run")
+
+
+def list_runs(
+    session: Session,
+    *,
+    status: RunStatus | None = None,
+    law: str | None = None,
+    profile_id: int | None = None,
+    since: datetime | None = None,
+    until: datetime | None = None,
+    offset: int = 0,
+    limit: int = 50,
+):
+    where = []
+    if status is not None:
+        where.append(Run.status == RunStatus(status))
+    if law is not None:
+        where.append(Run.law == law)
+    if profile_id is not None:
+        where.append(Run.profile_id == profile_id)
+    if since is not None:
+        where.append(Run.created_at >= since)
+    if until is not None:
+        where.append(Run.created_at < until)
+    return _page(session, Run, where, [Run.created_at.desc(), Run.id.desc()], offset, limit)
+
+
+def start_run(session: Session, *, run: Run) -> Run:
+    if run.status != RunStatus.created:
+        raise ConflictError(f"run {run.id} is {run.status.value}, not created")
+    run.status, run.started_at = RunStatus.running, utcnow()
+    session.flush()
+    return run
+
+
+def finish_run(
+    session: Session, *, run: Run, status: RunStatus, metrics: dict | None = None, fault: dict | None = None
+) -> Run:
+    status = RunStatus(status)
+    if status in RunStatus.unfinished():
+        raise ValueError(f"{status.value} is not an end state")
+    if run.status not in RunStatus.unfinished():
+        raise ConflictError(f"run {run.id} has ended already ({run.status.value})")
+    run.status, run.ended_at, run.metrics, run.fault = status, utcnow(), metrics, fault
+    session.flush()
+    return run
+
+
+def mark_interrupted_runs(session: Session) -> list[int]:
+    """Runs left unfinished by a previous server (a crash): mark them ``interrupted``, keeping their samples."""
+    ids = list(session.scalars(select(Run.id).where(Run.status.in_(RunStatus.unfinished()))))
+    if ids:
+        session.execute(
+            update(Run)
+            .where(Run.id.in_(ids))
+            .values(
+                status=RunStatus.interrupted,
+                ended_at=utcnow(),
+                fault={"cause": "interrupted", "detail": "the server stopped before the run ended"},
+            )
+        )
+        session.flush()
+    return ids
+
+
+# -- system identification --------------------------------------------------------------------
+def create_experiment(
+    session: Session, *, kind: str, spec: dict[str, Any], name: str = "", created_by_id: int | None = None,
+    run_id: int | None = None,
+) -> SysidExperiment:
+    row = SysidExperiment(kind=kind, spec=spec, name=name, created_by_id=created_by_id, run_id=run_id)
+    session.add(row)
+    session.flush()
+    return row
+
+
+def get_experiment(session: Session, *, experiment_id: int) -> SysidExperiment:
+    return _get(session, SysidExperiment, experiment_id, "experiment")
+
+
+def list_experiments(session: Session, *, offset: int = 0, limit: int = 50):
+    return _page(session, SysidExperiment, [], [SysidExperiment.created_at.desc()], offset, limit)
+
+
+def finish_experiment(
+    session: Session, *, experiment: SysidExperiment, status: RunStatus, result: dict | None = None,
+    fault: dict | None = None,
+) -> SysidExperiment:
+    experiment.status, experiment.result, experiment.fault = RunStatus(status), result, fault
+    experiment.ended_at = utcnow()
+    session.flush()
+    return experiment
+
+
+# -- audit ------------------------------------------------------------------------------------
+def record_audit(
+    session: Session,
+    *,
+    action: str,
+    result: str,
+    user: User | None = None,
+    target: str = "",
+    old: dict | None = None,
+    new: dict | None = None,
+    status_code: int | None = None,
+    detail: str = "",
+    client: str = "",
+) -> AuditEvent:
+    event = AuditEvent(
+        action=action, result=result, user_id=user.id if user else None, actor=user.name if user else "",
+        role=user.role.value if user else None, target=target, old=old, new=new, status_code=status_code,
+        detail=detail[:2000], client=client[:100],
+    )
+    session.add(event)
+    session.flush()
+    return event
+
+
+def list_audit(
+    session: Session,
+    *,
+    actor: str | None = None,
+    action: str | None = None,
+    target: str | None = None,
+    result: str | None = None,
+    since: datetime | None = None,
+    until: datetime | None = None,
+    offset: int = 0,
+    limit: int = 100,
+):
+    """Newest first. ``action`` and ``target`` match as prefixes (``profiles.`` finds every profile action)."""
+    where = []
+    if actor is not None:
+        where.append(AuditEvent.actor == actor)
+    if action is not None:
+        where.append(AuditEvent.action.startswith(action, autoescape=True))
+    if target is not None:
+        where.append(AuditEvent.target.startswith(target, autoescape=True))
+    if result is not None:
+        where.append(AuditEvent.result == result)
+    if since is not None:
+        where.append(AuditEvent.at >= since)
+    if until is not None:
+        where.append(AuditEvent.at < until)
+    return _page(session, AuditEvent, where, [AuditEvent.at.desc(), AuditEvent.id.desc()], offset, limit)

@@ -1,0 +1,252 @@
+"""The database schema: SQLAlchemy 2 typed models.
+
+Units in stored objects are the product's (mm, N, s); the thesis' units are a
+display choice. JSON columns hold pydantic models of :mod:`grindforce.control`
+(a profile's parameters, a law's parameters, a RunSpec) validated before they
+are written. Schema changes go through Alembic migrations in ``migrations/``;
+``tests/store/test_migrations.py`` fails when this module and the migrations
+disagree.
+"""
+
+from __future__ import annotations
+
+import enum
+from datetime import datetime, timezone
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    DateTime,
+    Enum,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    MetaData,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+from .types import UTCDateTime
+
+
+def utcnow() -> datetime:
+    return datetime.now(timezone.utc)
+
+
+NAMING = {
+    "ix": "ix_%(column_0_label)s",
+    "uq": "uq_%(table_name)s_%(column_0_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+"""Constraint names, so that migrations can name what they alter (SQLite batch mode needs names)."""
+
+
+class Base(DeclarativeBase):
+    metadata = MetaData(naming_convention=NAMING)
+    type_annotation_map = {
+        datetime: UTCDateTime(),
+        dict[str, Any]: JSON(none_as_null=True),
+        list[Any]: JSON(none_as_null=True),
+    }
+
+
+class Role(str, enum.Enum):
+    """Who may do what; each role may do everything the ones before it may."""
+
+    viewer = "viewer"  # read, stream
+    operator = "operator"  # start and abort passes with stored objects, tare
+    engineer = "engineer"  # edit profiles, models, configurations, limits; system identification
+    admin = "admin"  # users and tokens
+
+    @property
+    def rank(self) -> int:
+        return list(Role).index(self)
+
+    def allows(self, needed: "Role") -> bool:
+        return self.rank >= needed.rank
+
+
+class RunStatus(str, enum.Enum):
+    created = "created"  # stored, not yet armed
+    running = "running"  # armed, approaching, in force control or departing
+    complete = "complete"
+    aborted = "aborted"
+    faulted = "faulted"  # a safety trip (the fault column says why)
+    interrupted = "interrupted"  # the server stopped before the run ended (found at the next start)
+
+    @classmethod
+    def unfinished(cls) -> tuple["RunStatus", ...]:
+        return (cls.created, cls.running)
+
+
+def _enum(cls: type[enum.Enum]) -> Enum:
+    """An enum stored as its value in a VARCHAR (no database enum type, so adding a member needs no migration)."""
+    return Enum(cls, native_enum=False, create_constraint=False, length=20, values_callable=lambda c: [m.value for m in c])
+
+
+class _Timestamps:
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+
+
+class User(Base):
+    __tablename__ = "users"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(100), unique=True)
+    role: Mapped[Role] = mapped_column(_enum(Role))
+    active: Mapped[bool] = mapped_column(default=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+    tokens: Mapped[list["ApiToken"]] = relationship(back_populates="user")
+
+
+class ApiToken(Base):
+    """A bearer token; only its SHA-256 is stored. ``prefix`` (the first characters) finds it."""
+
+    __tablename__ = "api_tokens"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="CASCADE"), index=True)
+    prefix: Mapped[str] = mapped_column(String(16), index=True)
+    sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    label: Mapped[str] = mapped_column(String(200), default="")
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    expires_at: Mapped[datetime | None]
+    last_used_at: Mapped[datetime | None]
+    revoked_at: Mapped[datetime | None]
+
+    user: Mapped[User] = relationship(back_populates="tokens")
+
+
+class Profile(_Timestamps, Base):
+    """A desired force profile: ``kind`` and the parameters of its model in :mod:`grindforce.control.profiles` (N, s)."""
+
+    __tablename__ = "profiles"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), unique=True)
+    description: Mapped[str] = mapped_column(Text, default="")
+    kind: Mapped[str] = mapped_column(String(40))
+    params: Mapped[dict[str, Any]]
+
+
+class ComplianceModel(_Timestamps, Base):
+    """An exponential compliance (eq. 67): a in 1/mm, b in N/mm at zero force."""
+
+    __tablename__ = "compliance_models"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), unique=True)
+    description: Mapped[str] = mapped_column(Text, default="")
+    a: Mapped[float] = mapped_column(Float)
+    b: Mapped[float] = mapped_column(Float)
+    branches: Mapped[str] = mapped_column(String(20), default="symmetric")
+    source: Mapped[str] = mapped_column(String(40), default="user")  # "thesis" | "user" | "sysid"
+    builtin: Mapped[bool] = mapped_column(default=False)  # a seeded thesis preset: read-only
+
+
+class ControllerConfig(_Timestamps, Base):
+    """A control law and its parameters (validated by :data:`grindforce.control.laws.params.LAWS`)."""
+
+    __tablename__ = "controller_configs"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), unique=True)
+    description: Mapped[str] = mapped_column(Text, default="")
+    law: Mapped[str] = mapped_column(String(40), index=True)
+    params: Mapped[dict[str, Any]]
+
+
+class Run(Base):
+    """One pass: the exact RunSpec that ran (a snapshot, in product units), its limits and its outcome."""
+
+    __tablename__ = "runs"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), default="")
+    status: Mapped[RunStatus] = mapped_column(_enum(RunStatus), index=True, default=RunStatus.created)
+    spec: Mapped[dict[str, Any]]
+    limits: Mapped[dict[str, Any]]
+    law: Mapped[str] = mapped_column(String(40), index=True)
+    cell: Mapped[str] = mapped_column(String(40), default="simulated")
+    profile_id: Mapped[int | None] = mapped_column(ForeignKey("profiles.id", ondelete="RESTRICT"), index=True)
+    controller_config_id: Mapped[int | None] = mapped_column(
+        ForeignKey("controller_configs.id", ondelete="RESTRICT"), index=True
+    )
+    compliance_model_id: Mapped[int | None] = mapped_column(
+        ForeignKey("compliance_models.id", ondelete="RESTRICT"), index=True
+    )
+    created_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow, index=True)
+    started_at: Mapped[datetime | None]
+    ended_at: Mapped[datetime | None]
+    ticks: Mapped[int] = mapped_column(Integer, default=0)  # planned length of force control
+    samples: Mapped[int] = mapped_column(Integer, default=0)  # stored so far
+    metrics: Mapped[dict[str, Any] | None]
+    fault: Mapped[dict[str, Any] | None]  # cause and values of a trip, or why it was interrupted
+
+
+class TraceChunk(Base):
+    """A batch of consecutive samples of one run: every channel as little-endian float64 in one BLOB.
+
+    ``data`` holds ``len(channels)`` arrays of ``length`` values back to back, in the
+    order of ``channels``. A 10-minute pass written once a second is ~600 rows.
+    """
+
+    __tablename__ = "trace_chunks"
+    __table_args__ = (UniqueConstraint("run_id", "seq", name="uq_trace_chunks_run_seq"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"))
+    seq: Mapped[int] = mapped_column(Integer)
+    first: Mapped[int] = mapped_column(Integer)  # index of its first sample in the run
+    length: Mapped[int] = mapped_column(Integer)
+    channels: Mapped[list[Any]]
+    data: Mapped[bytes] = mapped_column(LargeBinary)
+
+
+class SysidExperiment(_Timestamps, Base):
+    """A system identification experiment (excitation spec) and its result (spectra, fits)."""
+
+    __tablename__ = "sysid_experiments"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), default="")
+    kind: Mapped[str] = mapped_column(String(40))
+    status: Mapped[RunStatus] = mapped_column(_enum(RunStatus), index=True, default=RunStatus.created)
+    spec: Mapped[dict[str, Any]]
+    result: Mapped[dict[str, Any] | None]
+    fault: Mapped[dict[str, Any] | None]
+    run_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id", ondelete="SET NULL"))
+    compliance_model_id: Mapped[int | None] = mapped_column(ForeignKey("compliance_models.id", ondelete="SET NULL"))
+    created_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    started_at: Mapped[datetime | None]
+    ended_at: Mapped[datetime | None]
+
+
+class AuditEvent(Base):
+    """Who did (or tried to do) what, when, to what, with the values before and after."""
+
+    __tablename__ = "audit_events"
+    __table_args__ = (Index("ix_audit_events_action_at", "action", "at"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    at: Mapped[datetime] = mapped_column(default=utcnow, index=True)
+    user_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"), index=True)
+    actor: Mapped[str] = mapped_column(String(100), default="")  # the user's name then ("" when unknown)
+    role: Mapped[str | None] = mapped_column(String(20))
+    action: Mapped[str] = mapped_column(String(80))
+    target: Mapped[str] = mapped_column(String(200), default="")
+    old: Mapped[dict[str, Any] | None]
+    new: Mapped[dict[str, Any] | None]
+    result: Mapped[str] = mapped_column(String(20), index=True)  # ok | refused | invalid | conflict | error
+    status_code: Mapped[int | None]
+    detail: Mapped[str] = mapped_column(Text, default="")
+    client: Mapped[str] = mapped_column(String(100), default="")
