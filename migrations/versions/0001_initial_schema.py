@@ -58,6 +58,12 @@ def upgrade() -> None:
     sa.PrimaryKeyConstraint('id', name=op.f('pk_profiles')),
     sa.UniqueConstraint('name', name=op.f('uq_profiles_name'))
     )
+    op.create_table('stored_settings',
+    sa.Column('key', sa.String(length=80), nullable=False),
+    sa.Column('value', sa.JSON(none_as_null=True), nullable=False),
+    sa.Column('updated_at', grindforce.store.types.UTCDateTime(), nullable=False),
+    sa.PrimaryKeyConstraint('key', name=op.f('pk_stored_settings'))
+    )
     op.create_table('users',
     sa.Column('id', sa.Integer(), nullable=False),
     sa.Column('name', sa.String(length=100), nullable=False),
@@ -208,6 +214,7 @@ def downgrade() -> None:
 
     op.drop_table('api_tokens')
     op.drop_table('users')
+    op.drop_table('stored_settings')
     op.drop_table('profiles')
     with op.batch_alter_table('controller_configs', schema=None) as batch_op:
         batch_op.drop_index(batch_op.f('ix_controller_configs_law'))

@@ -9,7 +9,7 @@ never HTTP errors.
 from __future__ import annotations
 
 import hmac
-from datetime import datetime
+from datetime import datetime, timedelta
 from typing import Any, Sequence, TypeVar
 
 from pydantic import TypeAdapter
@@ -32,12 +32,16 @@ from .models import (
     Role,
     Run,
     RunStatus,
+    StoredSetting,
     SysidExperiment,
     User,
     utcnow,
 )
 
 M = TypeVar("M", bound=Base)
+
+TOUCH_EVERY = timedelta(seconds=60)
+"""A token's last use is written at most this often (not a database write per request)."""
 
 PROFILE = TypeAdapter(Profile)
 LAW = TypeAdapter(LawParams)
@@ -158,7 +162,7 @@ def authenticate(session: Session, *, secret: str, touch: bool = True) -> ApiTok
             return None
         if not row.user.active:
             return None
-        if touch:
+        if touch and (row.last_used_at is None or now - row.last_used_at > TOUCH_EVERY):
             row.last_used_at = now
             session.flush()
         return row
@@ -471,6 +475,21 @@ def finish_experiment(
     experiment.ended_at = utcnow()
     session.flush()
     return experiment
+
+
+# -- settings changed at run time --------------------------------------------------------------
+def get_stored_setting(session: Session, *, key: str) -> dict[str, Any] | None:
+    row = session.get(StoredSetting, key)
+    return None if row is None else row.value
+
+
+def put_stored_setting(session: Session, *, key: str, value: dict[str, Any]) -> None:
+    row = session.get(StoredSetting, key)
+    if row is None:
+        session.add(StoredSetting(key=key, value=value))
+    else:
+        row.value = value
+    session.flush()
 
 
 # -- audit ------------------------------------------------------------------------------------

@@ -231,6 +231,16 @@ class SysidExperiment(_Timestamps, Base):
     ended_at: Mapped[datetime | None]
 
 
+class StoredSetting(Base):
+    """A setting changed at run time (e.g. the safety limits an engineer set), kept across restarts."""
+
+    __tablename__ = "stored_settings"
+
+    key: Mapped[str] = mapped_column(String(80), primary_key=True)
+    value: Mapped[dict[str, Any]]
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+
+
 class AuditEvent(Base):
     """Who did (or tried to do) what, when, to what, with the values before and after."""
 

@@ -1,0 +1,181 @@
+"""The console server: :func:`create_app` builds the FastAPI app; its lifespan owns the database and the loop.
+
+Startup, in order: open the database (WAL for SQLite), apply pending migrations (or
+refuse to start if ``migrate_on_start`` is off and some are pending), seed the thesis
+compliance presets, mark runs a crashed server left unfinished ``interrupted``
+(their samples stay), load the safety limits an engineer stored, create the first
+admin and print its token once on an empty database, start the trace writer and
+the loop supervisor (when :mod:`grindforce.loop.supervisor` exists and
+``cell.enabled``). Shutdown reverses it: the supervisor first (the worker retracts),
+then the trace writer (the last samples are stored), then the database.
+
+``app.state`` holds: ``settings``, ``engine``, ``sessions``, ``db_revision``,
+``limits`` (:class:`~grindforce.settings.SafetyLimits` in force), ``supervisor``
+(None without a loop), ``trace_writer``, ``interrupted_runs`` (ids marked at this
+start) and ``bootstrap_token`` (the first admin's token when this start created
+it, else None; it is never stored).
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Any, Callable
+
+from fastapi import FastAPI
+from fastapi.responses import HTMLResponse
+from fastapi.staticfiles import StaticFiles
+from starlette.concurrency import run_in_threadpool
+
+from ..settings import SafetyLimits, Settings, load_settings
+from ..store import crud, migrate
+from ..store.db import make_engine, make_sessionmaker
+from ..store.models import Role
+from ..store.traces import TraceWriter
+from . import errors
+from .routes import routers
+from .routes.health import __version__
+
+log = logging.getLogger("grindforce.server")
+
+LIMITS_KEY = "safety_limits"
+REPO_FRONTEND = Path(__file__).resolve().parents[3] / "frontend"
+
+SupervisorFactory = Callable[[Settings], Any]
+
+DESCRIPTION = """
+REST API of the grindforce console: closed-loop normal-force control of a grinding robot
+after Tate's thesis. Units: forces N, corrections mm, compliance a 1/mm and b N/mm, time s,
+ticks of T = 28 ms. Authenticate with `Authorization: Bearer <token>`; roles are
+viewer < operator < engineer < admin. Every change is written to the audit log.
+"""
+
+
+def default_supervisor(settings: Settings):
+    """The loop supervisor of :mod:`grindforce.loop.supervisor`, or None where it is absent or disabled."""
+    if not settings.cell.enabled:
+        return None
+    try:
+        from ..loop.supervisor import LoopSupervisor
+    except ImportError:
+        log.warning("no loop worker in this build (grindforce.loop.supervisor): serving stored data only")
+        return None
+    return LoopSupervisor(clock="realtime")
+
+
+def create_app(settings: Settings | None = None, *, supervisor_factory: SupervisorFactory = default_supervisor
+               ) -> FastAPI:
+    """The console app. Nothing is opened until its lifespan starts (``uvicorn`` or ``TestClient`` as a context)."""
+    settings = settings if settings is not None else load_settings()
+    app = FastAPI(
+        title="grindforce", version=__version__, description=DESCRIPTION, lifespan=_lifespan,
+        openapi_tags=[
+            {"name": "profiles", "description": "desired force profiles r_k (table 5, section 6.2)"},
+            {"name": "compliance models", "description": "exponential compliance P(d) = (b/a)(exp(a d) - 1), eq. 67"},
+            {"name": "controller configurations", "description": "the laws of section 6 and their parameters"},
+            {"name": "users", "description": "users, roles and API tokens (admin)"},
+            {"name": "audit", "description": "who did what, when (engineer)"},
+        ],
+    )
+    app.state.settings = settings
+    app.state.supervisor_factory = supervisor_factory
+    errors.install(app)
+    for router in routers:
+        app.include_router(router)
+    _mount_frontend(app, settings)  # last: it serves every path no route above took
+    return app
+
+
+def _mount_frontend(app: FastAPI, settings: Settings) -> None:
+    folder = settings.frontend_dir or REPO_FRONTEND
+    if (folder / "index.html").is_file():
+        app.mount("/", StaticFiles(directory=folder, html=True), name="frontend")
+        return
+
+    @app.get("/", include_in_schema=False)
+    def index() -> HTMLResponse:
+        return HTMLResponse(
+            "<!doctype html><title>grindforce</title><h1>grindforce</h1>"
+            "<p>The browser console is not installed in this build. The REST API is documented at "
+            "<a href='/docs'>/docs</a>.</p>"
+        )
+
+
+def _open_database(app: FastAPI) -> None:
+    settings: Settings = app.state.settings
+    engine = app.state.engine
+    if settings.migrate_on_start:
+        before, after = migrate.upgrade(engine)
+        if before != after:
+            log.info("database migrated from %s to %s", before or "empty", after)
+    elif migrate.pending(engine):
+        raise RuntimeError(
+            f"the database is at revision {migrate.current_revision(engine)}, not {migrate.head_revision()}: "
+            "run `grindforce migrate` first"
+        )
+    app.state.db_revision = migrate.current_revision(engine)
+    with app.state.sessions() as session:
+        crud.seed_compliance_presets(session)
+        app.state.interrupted_runs = crud.mark_interrupted_runs(session)
+        stored = crud.get_stored_setting(session, key=LIMITS_KEY)
+        app.state.limits = SafetyLimits.model_validate(stored) if stored else settings.limits
+        app.state.bootstrap_token = None
+        if settings.auth.bootstrap_admin and crud.count_users(session) == 0:
+            admin = crud.create_user(session, name="admin", role=Role.admin)
+            _, secret = crud.issue_token(session, user=admin, label="first admin (printed at startup)")
+            crud.record_audit(session, action="users.bootstrap", result="ok", target=f"user:{admin.id}",
+                              new={"name": admin.name, "role": admin.role.value})
+            app.state.bootstrap_token = secret
+        session.commit()
+    if app.state.interrupted_runs:
+        log.warning("runs %s were unfinished when the server stopped: marked interrupted",
+                    ", ".join(map(str, app.state.interrupted_runs)))
+    if app.state.bootstrap_token:
+        _announce(settings, app.state.bootstrap_token)
+
+
+def _announce(settings: Settings, secret: str) -> None:
+    """Print the first admin's token once, like a notebook server does (there is no default password)."""
+    print(
+        "\n  grindforce: this database had no users, so an admin was created.\n"
+        "  Its token is shown this once (only its hash is stored):\n\n"
+        f"      {secret}\n\n"
+        "  Open the console with it:\n\n"
+        f"      {settings.base_url}/#token={secret}\n",
+        file=sys.stdout, flush=True,
+    )
+
+
+def store_limits(app: FastAPI, limits: SafetyLimits) -> None:
+    """Make ``limits`` the ones in force and keep them across restarts (the caller audits the change)."""
+    with app.state.sessions() as session:
+        crud.put_stored_setting(session, key=LIMITS_KEY, value=limits.model_dump(mode="json"))
+        session.commit()
+    app.state.limits = limits
+
+
+@asynccontextmanager
+async def _lifespan(app: FastAPI):
+    settings: Settings = app.state.settings
+    app.state.engine = make_engine(settings.database_url)
+    app.state.sessions = make_sessionmaker(app.state.engine)
+    app.state.supervisor = None
+    app.state.trace_writer = None
+    try:
+        await run_in_threadpool(_open_database, app)
+        app.state.trace_writer = TraceWriter(app.state.sessions, settings.trace_flush_s)
+        supervisor = app.state.supervisor_factory(settings)
+        if supervisor is not None:
+            await run_in_threadpool(supervisor.start)
+            app.state.supervisor = supervisor
+        log.info("grindforce %s serving at %s (loop: %s)", __version__, settings.base_url,
+                 "running" if app.state.supervisor is not None else "absent")
+        yield
+    finally:
+        if app.state.supervisor is not None:
+            await run_in_threadpool(app.state.supervisor.shutdown)  # the worker retracts first
+        if app.state.trace_writer is not None:
+            await run_in_threadpool(app.state.trace_writer.close)
+        app.state.engine.dispose()

@@ -1,0 +1,18 @@
+"""One router per resource; :data:`routers` is every one, in the order they are mounted."""
+
+from __future__ import annotations
+
+from . import audit, compliance, controller_configs, health, profiles, users
+
+routers = [
+    health.router,
+    profiles.router,
+    compliance.router,
+    controller_configs.laws_router,
+    controller_configs.router,
+    users.me_router,
+    users.router,
+    users.tokens_router,
+    audit.router,
+]
+

@@ -1,0 +1,74 @@
+"""Compliance models (eq. 67): CRUD, and the thesis presets (seeded at startup, read-only)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from fastapi import APIRouter, status
+
+from ...control.compliance import PRESETS, ExponentialCompliance
+from ...store import crud
+from ..deps import EngineerDep, SessionDep, ViewerDep
+from ..schemas import (
+    ComplianceModelCreate,
+    ComplianceModelPublic,
+    ComplianceModelUpdate,
+    CompliancePreset,
+    Page,
+)
+from ._common import AUTH, CONFLICT, INVALID, NOT_FOUND, Limit, Offset
+
+router = APIRouter(prefix="/api/compliance-models", tags=["compliance models"], responses=AUTH)
+
+
+@router.get("", name="compliance.list", response_model=Page[ComplianceModelPublic])
+def list_models(actor: ViewerDep, session: SessionDep, source: Literal["thesis", "user", "sysid"] | None = None,
+                offset: int = Offset, limit: int = Limit):
+    """Stored models: the thesis presets first, then by name."""
+    rows, total = crud.list_compliance_models(session, source=source, offset=offset, limit=limit)
+    return Page(items=[ComplianceModelPublic.of(r) for r in rows], total=total, offset=offset, limit=limit)
+
+
+@router.get("/presets", name="compliance.presets", response_model=list[CompliancePreset])
+def presets(actor: ViewerDep):
+    """The thesis' parameter sets, in product and thesis units."""
+    out = []
+    for name, (a_count, b_dn, where) in PRESETS.items():
+        m = ExponentialCompliance.from_thesis(a_count, b_dn)
+        out.append(CompliancePreset(name=name, a=m.a, b=m.b, a_thesis=a_count, b_thesis=b_dn, where=where))
+    return out
+
+
+@router.post("", name="compliance.create", status_code=status.HTTP_201_CREATED,
+             response_model=ComplianceModelPublic, responses={**CONFLICT, **INVALID})
+def create_model(body: ComplianceModelCreate, actor: EngineerDep):
+    row = crud.create_compliance_model(actor.session, **body.model_dump())
+    out = ComplianceModelPublic.of(row)
+    actor.commit(target=f"compliance_model:{row.id}", new=out.model_dump(mode="json"))
+    return out
+
+
+@router.get("/{model_id}", name="compliance.get", response_model=ComplianceModelPublic, responses=NOT_FOUND)
+def get_model(model_id: int, actor: ViewerDep, session: SessionDep):
+    return ComplianceModelPublic.of(crud.get_compliance_model(session, model_id=model_id))
+
+
+@router.patch("/{model_id}", name="compliance.update", response_model=ComplianceModelPublic,
+              responses={**NOT_FOUND, **CONFLICT, **INVALID})
+def update_model(model_id: int, body: ComplianceModelUpdate, actor: EngineerDep):
+    """Change a stored model (not a thesis preset: 409)."""
+    row = crud.get_compliance_model(actor.session, model_id=model_id)
+    old = ComplianceModelPublic.of(row).model_dump(mode="json")
+    crud.update_compliance_model(actor.session, row=row, **body.model_dump(exclude_unset=True))
+    out = ComplianceModelPublic.of(row)
+    actor.commit(target=f"compliance_model:{row.id}", old=old, new=out.model_dump(mode="json"))
+    return out
+
+
+@router.delete("/{model_id}", name="compliance.delete", status_code=status.HTTP_204_NO_CONTENT,
+               responses={**NOT_FOUND, 409: {"description": "a thesis preset, or a run refers to it"}})
+def delete_model(model_id: int, actor: EngineerDep):
+    row = crud.get_compliance_model(actor.session, model_id=model_id)
+    old = ComplianceModelPublic.of(row).model_dump(mode="json")
+    crud.delete_compliance_model(actor.session, row=row)
+    actor.commit(target=f"compliance_model:{model_id}", old=old)

@@ -1,0 +1,296 @@
+"""Request and response bodies: ``XCreate`` / ``XUpdate`` / ``XPublic``, apart from the ORM models.
+
+Units are the product's: forces N, displacements mm, compliance a 1/mm and b N/mm,
+times s (``ticks`` count samples of T = 28 ms). Thesis-unit values are given
+alongside where they help compare with the thesis (``a_thesis`` 1/count,
+``b_thesis`` dN/count).
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Generic, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..control import units
+from ..control.compliance import Branches, ExponentialCompliance
+from ..control.laws.params import LawParams
+from ..control.profiles import Profile
+from ..store import crud
+from ..store import models as m
+from ..store.models import Role
+
+T = TypeVar("T")
+
+Name = Field(min_length=1, max_length=200, description="unique among objects of its kind")
+Description = Field("", max_length=5000)
+
+
+class _In(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class Page(BaseModel, Generic[T]):
+    """One page of a list, newest or alphabetical first as the endpoint says."""
+
+    items: list[T]
+    total: int = Field(description="how many match, over all pages")
+    offset: int
+    limit: int
+
+
+# -- profiles ---------------------------------------------------------------------------------
+_SINE = {"kind": "sinusoid", "amplitude": 5.0, "offset": 5.0, "frequency": 0.13951, "ticks": 1024}
+
+
+class ProfileCreate(_In):
+    name: str = Name
+    description: str = Description
+    profile: Profile = Field(description="the force profile (N, s); see table 5 for the thesis' test signals")
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                {"name": "table 5 sine A 5 N O 5 N", "description": "", "profile": _SINE},
+                {"name": "step to 5 N at 3.584 s", "profile": {"kind": "step", "initial": 0, "final": 5,
+                                                               "step_time": 3.584, "ticks": 1024}},
+            ]
+        },
+    )
+
+
+class ProfileUpdate(_In):
+    name: str | None = Field(None, min_length=1, max_length=200)
+    description: str | None = Field(None, max_length=5000)
+    profile: Profile | None = None
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"description": "re-tuned"}]})
+
+
+class ProfilePublic(BaseModel):
+    id: int
+    name: str
+    description: str
+    kind: str
+    profile: Profile
+    ticks: int = Field(description="samples of 28 ms")
+    duration_s: float
+    peak_force: float = Field(description="N")
+    created_at: datetime
+    updated_at: datetime
+
+    @classmethod
+    def of(cls, row: m.Profile) -> "ProfilePublic":
+        profile = crud.profile_model(row)
+        r = profile.values()
+        return cls(
+            id=row.id, name=row.name, description=row.description, kind=row.kind, profile=profile,
+            ticks=int(r.size), duration_s=float(r.size * units.SAMPLE_PERIOD), peak_force=float(r.max()),
+            created_at=row.created_at, updated_at=row.updated_at,
+        )
+
+
+class ProfilePreviewRequest(_In):
+    profile: Profile
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"profile": _SINE}]})
+
+
+class ProfilePreview(BaseModel):
+    """A profile's samples: r_k at t_k = k T (decimated by min/max when ``bucket`` > 1)."""
+
+    t: list[float] = Field(description="s")
+    r: list[float] = Field(description="N")
+    ticks: int = Field(description="samples in the whole profile")
+    bucket: int = Field(1, description="profile samples per pair of returned points; 1 = every sample")
+
+
+class ProfilePreset(BaseModel):
+    name: str
+    profile: Profile
+    ticks: int
+    peak_force: float = Field(description="N")
+
+
+# -- compliance models ------------------------------------------------------------------------
+A = Field(gt=0, le=1e3, description="1/mm: the exponent of eq. 67")
+B = Field(gt=0, le=1e6, description="N/mm: the stiffness at zero force")
+
+
+class ComplianceModelCreate(_In):
+    name: str = Name
+    description: str = Description
+    a: float = A
+    b: float = B
+    branches: Branches = "symmetric"
+    source: Literal["user", "sysid"] = "user"
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={"examples": [{"name": "fitted 2024-05-02", "a": 0.384, "b": 0.544, "source": "sysid"}]},
+    )
+
+
+class ComplianceModelUpdate(_In):
+    name: str | None = Field(None, min_length=1, max_length=200)
+    description: str | None = Field(None, max_length=5000)
+    a: float | None = Field(None, gt=0, le=1e3, description="1/mm")
+    b: float | None = Field(None, gt=0, le=1e6, description="N/mm")
+    branches: Branches | None = None
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"b": 0.6}]})
+
+
+class ComplianceModelPublic(BaseModel):
+    id: int
+    name: str
+    description: str
+    a: float = Field(description="1/mm")
+    b: float = Field(description="N/mm")
+    branches: str
+    source: str = Field(description="thesis (a seeded, read-only preset), user or sysid")
+    builtin: bool
+    a_thesis: float = Field(description="1/count")
+    b_thesis: float = Field(description="dN/count")
+    created_at: datetime
+    updated_at: datetime
+
+    @classmethod
+    def of(cls, row: m.ComplianceModel) -> "ComplianceModelPublic":
+        a_t, b_t = ExponentialCompliance(row.a, row.b).to_thesis()
+        return cls(
+            id=row.id, name=row.name, description=row.description, a=row.a, b=row.b, branches=row.branches,
+            source=row.source, builtin=row.builtin, a_thesis=a_t, b_thesis=b_t, created_at=row.created_at,
+            updated_at=row.updated_at,
+        )
+
+
+class CompliancePreset(BaseModel):
+    name: str
+    a: float = Field(description="1/mm")
+    b: float = Field(description="N/mm")
+    a_thesis: float = Field(description="1/count")
+    b_thesis: float = Field(description="dN/count")
+    where: str = Field(description="where the thesis uses it")
+
+
+# -- controller configurations ----------------------------------------------------------------
+class ControllerConfigCreate(_In):
+    name: str = Name
+    description: str = Description
+    law: LawParams = Field(description="the law (kind) and its parameters; GET /api/laws has every schema")
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                {"name": "nonlinear K 0.14", "law": {"kind": "nonlinear", "gain": 0.14, "open_loop_start": True}},
+                {"name": "PI thesis", "law": {"kind": "pi", "gain": 0.09375, "integral_time": 20}},
+            ]
+        },
+    )
+
+
+class ControllerConfigUpdate(_In):
+    name: str | None = Field(None, min_length=1, max_length=200)
+    description: str | None = Field(None, max_length=5000)
+    law: LawParams | None = None
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"law": {"kind": "nonlinear",
+                                                                                        "gain": 0.12}}]})
+
+
+class ControllerConfigPublic(BaseModel):
+    id: int
+    name: str
+    description: str
+    law: LawParams
+    created_at: datetime
+    updated_at: datetime
+
+    @classmethod
+    def of(cls, row: m.ControllerConfig) -> "ControllerConfigPublic":
+        return cls(id=row.id, name=row.name, description=row.description, law=crud.law_model(row),
+                   created_at=row.created_at, updated_at=row.updated_at)
+
+
+class LawInfo(BaseModel):
+    kind: str
+    title: str = Field(description="the law's name and where the thesis describes it")
+    equations: str
+    compliance_gains: list[str] = Field(description="fields in mm/N (count/dN in thesis units); others dimensionless")
+    json_schema: dict[str, Any] = Field(description="JSON schema of the parameters, to build a form from")
+
+
+# -- users, tokens, audit ---------------------------------------------------------------------
+class UserCreate(_In):
+    name: str = Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.@-]+$",
+                      description="letters, digits and _ . @ -")
+    role: Role
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"name": "ann", "role": "operator"}]})
+
+
+class UserUpdate(_In):
+    role: Role | None = None
+    active: bool | None = Field(None, description="false disables the user and every token of theirs")
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"role": "engineer"}]})
+
+
+class UserPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    name: str
+    role: Role
+    active: bool
+    created_at: datetime
+
+
+class TokenCreate(_In):
+    user_id: int
+    label: str = Field("", max_length=200, description="what it is for (a script, a browser)")
+    expires_in_days: float | None = Field(None, gt=0, le=3650, description="none: the server's default")
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"user_id": 2, "label": "cell PC",
+                                                                               "expires_in_days": 90}]})
+
+
+class TokenPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    user_id: int
+    prefix: str = Field(description="the token's first characters, to recognise it")
+    label: str
+    created_at: datetime
+    expires_at: datetime | None
+    last_used_at: datetime | None = Field(description="to within a minute")
+    revoked_at: datetime | None
+
+
+class TokenCreated(TokenPublic):
+    token: str = Field(description="the bearer token: shown this once, only its hash is stored")
+
+
+class AuditPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    at: datetime
+    user_id: int | None
+    actor: str = Field(description="the user's name at the time; empty when nobody was authenticated")
+    role: str | None
+    action: str = Field(description="resource.verb, e.g. profiles.create")
+    target: str
+    old: dict[str, Any] | None
+    new: dict[str, Any] | None
+    result: str = Field(description="ok, refused (401/403), invalid (422), conflict (409), not_found (404)")
+    status_code: int | None
+    detail: str
+    client: str
+
+
+class Me(BaseModel):
+    user: UserPublic
+    token: TokenPublic
+    roles: list[Role] = Field(description="every role this user has the rights of, lowest first")
