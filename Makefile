@@ -15,16 +15,22 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+HOST ?= 127.0.0.1
+PORT ?= 8000
+
+# The console on the simulated cell. The database is data/grindforce.db (GRINDFORCE_DATABASE_URL
+# overrides it); on its first start the server prints an admin token and the address to open.
 run: install
-	mkdir -p out
-	$(VENV)/bin/grindforce simulate examples/nonlinear_ramp.json --plot out/nonlinear_ramp.png
-	@echo "wrote out/nonlinear_ramp.png"
+	$(VENV)/bin/grindforce migrate
+	@echo "grindforce: open http://$(HOST):$(PORT)/ (API docs at http://$(HOST):$(PORT)/docs)"
+	GRINDFORCE_CELL__BACKEND=simulated $(VENV)/bin/grindforce serve --host $(HOST) --port $(PORT)
 
 test: install
 	$(PY) -m pytest -q
 
 bench: install
 	$(PY) bench/core_speed.py
+	$(PY) bench/trace_store.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -1,0 +1,31 @@
+"""``grindforce serve``: the console server (uvicorn), on the simulated cell by default."""
+
+from __future__ import annotations
+
+from ._server import add_config_argument, settings_from
+
+
+def register(sub):
+    p = sub.add_parser("serve", help="run the console server",
+                       description="Run the console server. Settings come from --config, GRINDFORCE_* "
+                                   "environment variables and these options.")
+    add_config_argument(p)
+    p.add_argument("--host", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, help="port (default 8000)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import logging
+
+    import uvicorn
+
+    from ..api.main import create_app
+
+    settings = settings_from(args, host=args.host, port=args.port)
+    logging.basicConfig(level=settings.log_level.upper(), format="%(levelname)-8s %(name)s: %(message)s")
+    app = create_app(settings)
+    print(f"grindforce: serving on {settings.base_url} (API docs at {settings.base_url}/docs)", flush=True)
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level=settings.log_level,
+                timeout_graceful_shutdown=10)
+    return 0
