@@ -1,0 +1,89 @@
+"""The real app on a real SQLite file in a temp dir, with one user and token per role."""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass, field
+
+import pytest
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+
+from grindforce.api.main import create_app
+from grindforce.settings import Settings
+from grindforce.store import migrate
+from grindforce.store.db import make_engine
+
+ROLES = ("viewer", "operator", "engineer", "admin")
+
+
+@pytest.fixture(scope="session")
+def migrated_db(tmp_path_factory):
+    """A database file at head, copied for each test (migrating once saves time)."""
+    path = tmp_path_factory.mktemp("template") / "gf.db"
+    engine = make_engine(f"sqlite:///{path}")
+    migrate.upgrade(engine)
+    with engine.connect() as conn:  # fold the WAL into the file so one file is a full copy
+        conn.exec_driver_sql("PRAGMA wal_checkpoint(TRUNCATE)")
+    engine.dispose()
+    return path
+
+
+def make_settings(tmp_path, **overrides) -> Settings:
+    (tmp_path / "frontend").mkdir(exist_ok=True)
+    base = dict(database_url=f"sqlite:///{tmp_path / 'gf.db'}", cell={"enabled": False},
+                frontend_dir=tmp_path / "frontend")
+    return Settings(**{**base, **overrides})
+
+
+@dataclass
+class Console:
+    """A running app and a token per role (``None`` = no token)."""
+
+    app: FastAPI
+    client: TestClient
+    tokens: dict[str, str] = field(default_factory=dict)
+
+    def headers(self, role: str | None) -> dict[str, str]:
+        return {} if role is None else {"Authorization": f"Bearer {self.tokens[role]}"}
+
+    def call(self, method: str, path: str, role: str | None = "admin", **kw):
+        return self.client.request(method, path, headers=self.headers(role), **kw)
+
+    def get(self, path, role="admin", **kw):
+        return self.call("GET", path, role, **kw)
+
+    def post(self, path, json=None, role="admin", **kw):
+        return self.call("POST", path, role, json=json, **kw)
+
+    def patch(self, path, json=None, role="admin", **kw):
+        return self.call("PATCH", path, role, json=json, **kw)
+
+    def delete(self, path, role="admin", **kw):
+        return self.call("DELETE", path, role, **kw)
+
+    def audit(self, **params) -> list[dict]:
+        r = self.get("/api/audit", params={"limit": 1000, **params})
+        assert r.status_code == 200, r.text
+        return r.json()["items"]
+
+
+def start_console(app: FastAPI) -> Console:
+    client = TestClient(app)
+    client.__enter__()
+    console = Console(app=app, client=client, tokens={"admin": app.state.bootstrap_token})
+    for role in ROLES[:-1]:
+        user = console.post("/api/users", {"name": role, "role": role})
+        assert user.status_code == 201, user.text
+        tok = console.post("/api/tokens", {"user_id": user.json()["id"], "label": "tests"})
+        assert tok.status_code == 201, tok.text
+        console.tokens[role] = tok.json()["token"]
+    return console
+
+
+@pytest.fixture
+def console(tmp_path, migrated_db):
+    shutil.copy(migrated_db, tmp_path / "gf.db")
+    c = start_console(create_app(make_settings(tmp_path)))
+    yield c
+    c.client.__exit__(None, None, None)

@@ -1,0 +1,135 @@
+"""Every endpoint against every role and no token: refused below its role (and audited), served from it on."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+
+from grindforce.api.main import create_app
+
+from .conftest import ROLES, make_settings, start_console
+
+PROFILE = {"kind": "constant", "value": 3.0, "ticks": 20}
+
+# (method, path, body, lowest role). {profile} etc. are ids made before the matrix runs.
+ENDPOINTS = [
+    ("GET", "/api/me", None, "viewer"),
+    ("GET", "/api/profiles", None, "viewer"),
+    ("GET", "/api/profiles/presets", None, "viewer"),
+    ("POST", "/api/profiles/preview", {"profile": PROFILE}, "viewer"),
+    ("GET", "/api/profiles/{profile}", None, "viewer"),
+    ("GET", "/api/profiles/{profile}/preview", None, "viewer"),
+    ("POST", "/api/profiles", {"name": "n{i}", "profile": PROFILE}, "engineer"),
+    ("PATCH", "/api/profiles/{profile}", {"description": "d{i}"}, "engineer"),
+    ("DELETE", "/api/profiles/{spare_profile}", None, "engineer"),
+    ("GET", "/api/compliance-models", None, "viewer"),
+    ("GET", "/api/compliance-models/presets", None, "viewer"),
+    ("GET", "/api/compliance-models/{model}", None, "viewer"),
+    ("POST", "/api/compliance-models", {"name": "m{i}", "a": 0.3, "b": 0.5}, "engineer"),
+    ("PATCH", "/api/compliance-models/{model}", {"description": "d{i}"}, "engineer"),
+    ("DELETE", "/api/compliance-models/{spare_model}", None, "engineer"),
+    ("GET", "/api/laws", None, "viewer"),
+    ("GET", "/api/controller-configs", None, "viewer"),
+    ("GET", "/api/controller-configs/{config}", None, "viewer"),
+    ("POST", "/api/controller-configs", {"name": "c{i}", "law": {"kind": "nonlinear"}}, "engineer"),
+    ("PATCH", "/api/controller-configs/{config}", {"description": "d{i}"}, "engineer"),
+    ("DELETE", "/api/controller-configs/{spare_config}", None, "engineer"),
+    ("GET", "/api/users", None, "admin"),
+    ("POST", "/api/users", {"name": "u{i}", "role": "viewer"}, "admin"),
+    ("GET", "/api/users/{user}", None, "admin"),
+    ("PATCH", "/api/users/{user}", {"role": "viewer"}, "admin"),
+    ("GET", "/api/tokens", None, "admin"),
+    ("POST", "/api/tokens", {"user_id": "{user}", "label": "t{i}"}, "admin"),
+    ("DELETE", "/api/tokens/{spare_token}", None, "admin"),
+    ("GET", "/api/audit", None, "engineer"),
+]
+
+
+def test_every_route_is_in_the_matrix(console):
+    def shape(path):
+        return "/".join("{}" if part.startswith("{") else part for part in path.split("/"))
+
+    documented = {(m.upper(), shape(p)) for p, ops in console.app.openapi()["paths"].items()
+                  if p != "/api/health" for m in ops}
+    assert documented == {(m, shape(p)) for m, p, _, _ in ENDPOINTS}
+
+
+@pytest.fixture(scope="module")
+def shared(tmp_path_factory, migrated_db):
+    """One app for the whole matrix (each case counts its own audit events)."""
+    tmp = tmp_path_factory.mktemp("matrix")
+    shutil.copy(migrated_db, tmp / "gf.db")
+    c = start_console(create_app(make_settings(tmp)))
+    c.ids = _ids(c)
+    yield c
+    c.client.__exit__(None, None, None)
+
+
+def _refusals(console) -> list[dict]:
+    r = console.get("/api/audit", params={"result": "refused", "limit": 1000})
+    return r.json()["items"]
+
+
+def _ids(console) -> dict:
+    def made(path, body):
+        r = console.post(path, body)
+        assert r.status_code == 201, r.text
+        return r.json()["id"]
+
+    return {
+        "profile": made("/api/profiles", {"name": "p", "profile": PROFILE}),
+        "model": made("/api/compliance-models", {"name": "m", "a": 0.3, "b": 0.5}),
+        "config": made("/api/controller-configs", {"name": "c", "law": {"kind": "pi"}}),
+        "user": made("/api/users", {"name": "target", "role": "viewer"}),
+    }
+
+
+def _fill(value, ids, i):
+    if isinstance(value, str):
+        for k, v in ids.items():
+            if value == f"{{{k}}}":
+                return v
+            value = value.replace(f"{{{k}}}", str(v))
+        return value.replace("{i}", str(i))
+    if isinstance(value, dict):
+        return {k: _fill(v, ids, i) for k, v in value.items()}
+    return value
+
+
+@pytest.mark.parametrize("method,path,body,lowest", ENDPOINTS, ids=[f"{m} {p}" for m, p, _, _ in ENDPOINTS])
+def test_roles_against_endpoint(shared, method, path, body, lowest):
+    console, ids = shared, dict(shared.ids)
+    before = len(_refusals(console))
+    refused = 0
+    for n, role in enumerate((None, "bad", *ROLES)):
+        i = f"{method}{path}{n}".replace("/", "_").replace("{", "").replace("}", "")  # unique in the module
+        # a spare object afresh for each try, so every allowed delete finds one
+        if "{spare_profile}" in path:
+            ids["spare_profile"] = console.post("/api/profiles", {"name": i, "profile": PROFILE}).json()["id"]
+        if "{spare_model}" in path:
+            ids["spare_model"] = console.post("/api/compliance-models", {"name": i, "a": 1, "b": 1}).json()["id"]
+        if "{spare_config}" in path:
+            ids["spare_config"] = console.post("/api/controller-configs",
+                                               {"name": i, "law": {"kind": "pi"}}).json()["id"]
+        if "{spare_token}" in path:
+            ids["spare_token"] = console.post("/api/tokens", {"user_id": ids["user"]}).json()["id"]
+        url = _fill(path, ids, i)
+        headers = {"Authorization": "Bearer gf_" + "x" * 43} if role == "bad" else console.headers(role)
+        r = console.client.request(method, url, headers=headers, json=_fill(body, ids, i))
+        if role in (None, "bad"):
+            assert r.status_code == 401, (role, r.text)
+            assert r.headers["www-authenticate"] == "Bearer"
+            refused += 1
+        elif ROLES.index(role) < ROLES.index(lowest):
+            assert r.status_code == 403, (role, r.text)
+            assert f"needs the {lowest} role" in r.json()["detail"]
+            refused += 1
+        else:
+            assert r.status_code in (200, 201, 204), (role, r.text)
+    events = _refusals(console)[: len(_refusals(console)) - before]
+    assert len(events) == refused
+    assert {e["status_code"] for e in events} == ({401, 403} if lowest != "viewer" else {401})
+    assert all(e["target"].startswith("/api/") for e in events)
+    forbidden = [e for e in events if e["status_code"] == 403]
+    assert all(e["actor"] in ROLES for e in forbidden)
