@@ -1,0 +1,43 @@
+"""docker-compose.yml is accepted by ``docker compose config`` (where the docker client and its compose plugin exist)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _compose() -> list[str] | None:
+    if shutil.which("docker"):
+        probe = subprocess.run(["docker", "compose", "version"], capture_output=True, text=True)
+        if probe.returncode == 0:
+            return ["docker", "compose"]
+    if shutil.which("docker-compose"):
+        return ["docker-compose"]
+    return None
+
+
+@pytest.mark.skipif(_compose() is None, reason="no docker compose client on this machine")
+def test_compose_config_accepts_the_file():
+    out = subprocess.run([*_compose(), "-f", str(ROOT / "docker-compose.yml"), "config", "--format", "json"],
+                         capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert out.returncode == 0, out.stderr
+    svc = json.loads(out.stdout)["services"]["grindforce"]
+    assert svc["ports"][0]["host_ip"] == "127.0.0.1"
+    assert any(v["type"] == "volume" and v["target"] == "/data" for v in svc["volumes"])
+
+
+def test_the_image_serves_what_compose_runs():
+    """Without docker here, at least check the two files agree with each other and the package."""
+    dockerfile = (ROOT / "Dockerfile").read_text()
+    compose = (ROOT / "docker-compose.yml").read_text()
+    assert "pip install -e ." in dockerfile  # editable: migrations/ and frontend/ are found beside the package
+    for folder in ("backend", "migrations", "frontend"):
+        assert f"COPY {folder} ./{folder}" in dockerfile
+    assert '"127.0.0.1:8000:8000"' in compose and "grindforce-data:/data" in compose
+    assert "sqlite:////data/grindforce.db" in compose

@@ -1,0 +1,67 @@
+"""The settings object: defaults, GRINDFORCE_* variables, a TOML or JSON file, errors naming the field."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from pydantic import ValidationError
+
+from grindforce.settings import Settings, load_settings
+
+
+@pytest.fixture(autouse=True)
+def clean_env(monkeypatch):
+    import os
+
+    for key in list(os.environ):
+        if key.startswith("GRINDFORCE_"):
+            monkeypatch.delenv(key)
+
+
+def test_defaults():
+    s = load_settings()
+    assert s.database_url == "sqlite:///data/grindforce.db"
+    assert (s.host, s.port, s.cell.backend, s.limits.force_cap) == ("127.0.0.1", 8000, "simulated", 45.0)
+    assert s.base_url == "http://127.0.0.1:8000"
+
+
+def test_environment_with_nested_fields(monkeypatch):
+    monkeypatch.setenv("GRINDFORCE_PORT", "8123")
+    monkeypatch.setenv("GRINDFORCE_LIMITS__FORCE_CAP", "30")
+    monkeypatch.setenv("GRINDFORCE_CELL__OPTIONS", '{"noise_std": 0.2}')
+    monkeypatch.setenv("GRINDFORCE_DATABASE_URL", "postgresql+psycopg://gf@db/gf")
+    s = load_settings()
+    assert (s.port, s.limits.force_cap, s.cell.options) == (8123, 30.0, {"noise_std": 0.2})
+    assert s.database_url.startswith("postgresql")
+
+
+def test_a_file_under_the_environment_under_arguments(tmp_path, monkeypatch):
+    toml = tmp_path / "gf.toml"
+    toml.write_text('port = 9000\nhost = "0.0.0.0"\n[limits]\nforce_cap = 40.0\nmax_step = 0.25\n')
+    s = load_settings(toml)
+    assert (s.port, s.host, s.limits.force_cap, s.limits.max_step) == (9000, "0.0.0.0", 40.0, 0.25)
+    assert s.base_url == "http://127.0.0.1:9000"
+    monkeypatch.setenv("GRINDFORCE_PORT", "9001")
+    assert load_settings(toml).port == 9001
+    assert load_settings(toml, port=9002).port == 9002
+    js = tmp_path / "gf.json"
+    js.write_text(json.dumps({"auth": {"public_url": "https://cell-7.example/"}}))
+    monkeypatch.setenv("GRINDFORCE_CONFIG", str(js))
+    assert load_settings().base_url == "https://cell-7.example"
+
+
+def test_bad_values_name_the_field(tmp_path):
+    with pytest.raises(ValidationError) as exc:
+        Settings(port=0, limits={"force_cap": -1}, cell={"backend": "toaster"})
+    locs = {e["loc"] for e in exc.value.errors()}
+    assert {("port",), ("limits", "force_cap"), ("cell", "backend")} <= locs
+    with pytest.raises(ValidationError, match="not a SQLAlchemy database URL"):
+        Settings(database_url="not a url")
+    with pytest.raises(ValidationError, match="Extra inputs"):
+        Settings(limits={"forcecap": 3})
+    with pytest.raises(FileNotFoundError):
+        load_settings(tmp_path / "missing.toml")
+    (tmp_path / "gf.yaml").write_text("port: 1")
+    with pytest.raises(ValueError, match=".toml or .json"):
+        load_settings(tmp_path / "gf.yaml")
