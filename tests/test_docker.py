@@ -1,8 +1,7 @@
-"""docker-compose.yml is accepted by ``docker compose config`` (where the docker client and its compose plugin exist)."""
+"""docker-compose.yml is accepted by `docker compose config` (or docker-compose v1) where a client exists."""
 
 from __future__ import annotations
 
-import json
 import shutil
 import subprocess
 from pathlib import Path
@@ -24,12 +23,12 @@ def _compose() -> list[str] | None:
 
 @pytest.mark.skipif(_compose() is None, reason="no docker compose client on this machine")
 def test_compose_config_accepts_the_file():
-    out = subprocess.run([*_compose(), "-f", str(ROOT / "docker-compose.yml"), "config", "--format", "json"],
+    out = subprocess.run([*_compose(), "-f", str(ROOT / "docker-compose.yml"), "config"],
                          capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert out.returncode == 0, out.stderr
-    svc = json.loads(out.stdout)["services"]["grindforce"]
-    assert svc["ports"][0]["host_ip"] == "127.0.0.1"
-    assert any(v["type"] == "volume" and v["target"] == "/data" for v in svc["volumes"])
+    text = out.stdout  # YAML, normalised (compose v1 and v2 both print it)
+    assert "127.0.0.1" in text and "8000" in text
+    assert "grindforce-data" in text and "/data" in text
 
 
 def test_the_image_serves_what_compose_runs():
