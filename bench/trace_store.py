@@ -1,0 +1,112 @@
+"""Trace storage: write rate and the read time of a 10-minute pass (21,420 ticks of 28 ms, 10 channels).
+
+Prints figures, asserts nothing. Writes go through the same path as the server's
+(``append_chunk`` in one transaction per chunk, SQLite file in WAL mode), one chunk per
+second of pass (36 samples) like the trace writer; reads are ``read_trace`` whole and
+decimated. Baselines in the same process: real time (how many times faster than the
+loop produces samples) and the same concatenation of arrays already in memory.
+
+    PYTHONPATH=backend python bench/trace_store.py [--repeat 5] [--db PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from grindforce.store import crud, migrate
+from grindforce.store.db import make_engine, make_sessionmaker
+from grindforce.store.traces import TraceWriter, append_chunk, read_trace
+
+TICKS = 21_420
+PERIOD = 0.028
+CHANNELS = ("k", "t", "r", "y", "u", "du", "psi", "d", "force", "position")
+PER_CHUNK = 36  # ~1 s of pass
+
+
+def _pass_columns(rng) -> dict[str, np.ndarray]:
+    k = np.arange(TICKS, dtype=float)
+    cols = {c: rng.standard_normal(TICKS) for c in CHANNELS}
+    cols["k"], cols["t"] = k, k * PERIOD
+    return cols
+
+
+def _new_run(sessions) -> int:
+    with sessions() as s:
+        run = crud.create_run(s, spec={}, limits={}, law="nonlinear", ticks=TICKS)
+        s.commit()
+        return run.id
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--db", help="SQLite file (default: a temp dir)")
+    args = ap.parse_args()
+    path = Path(args.db) if args.db else Path(tempfile.mkdtemp()) / "bench.db"
+    engine = make_engine(f"sqlite:///{path}")
+    migrate.upgrade(engine)
+    sessions = make_sessionmaker(engine)
+    cols = _pass_columns(np.random.default_rng(0))
+    starts = range(0, TICKS, PER_CHUNK)
+
+    write_s, run_ids = [], []
+    for _ in range(args.repeat):
+        run_id = _new_run(sessions)
+        t0 = time.perf_counter()
+        for k0 in starts:
+            with sessions() as s:
+                append_chunk(s, run_id=run_id, columns={c: v[k0:k0 + PER_CHUNK] for c, v in cols.items()})
+                s.commit()
+        write_s.append(time.perf_counter() - t0)
+        run_ids.append(run_id)
+
+    # the background writer, fed 36 samples at a time as fast as the caller can
+    run_id = _new_run(sessions)
+    writer = TraceWriter(sessions, flush_s=0.5)
+    t0 = time.perf_counter()
+    for k0 in starts:
+        writer.write(run_id, {c: v[k0:k0 + PER_CHUNK] for c, v in cols.items()})
+    enqueue_s = time.perf_counter() - t0
+    writer.flush(timeout=120)
+    writer_s = time.perf_counter() - t0
+    writer.close()
+
+    read_s, dec_s = [], []
+    for run_id in run_ids:
+        with sessions() as s:
+            t0 = time.perf_counter()
+            trace = read_trace(s, run_id=run_id)
+            read_s.append(time.perf_counter() - t0)
+            assert len(trace) == TICKS
+        with sessions() as s:
+            t0 = time.perf_counter()
+            read_trace(s, run_id=run_id, decimate_to=2000)
+            dec_s.append(time.perf_counter() - t0)
+
+    blocks = [np.stack([v[k0:k0 + PER_CHUNK] for v in cols.values()]).tobytes() for k0 in starts]
+    t0 = time.perf_counter()
+    for _ in range(args.repeat):
+        np.concatenate([np.frombuffer(b).reshape(len(CHANNELS), -1) for b in blocks], axis=1)
+    memory_s = (time.perf_counter() - t0) / args.repeat
+
+    w, r, n = statistics.median(write_s), statistics.median(read_s), len(blocks)
+    print(f"10-minute pass: {TICKS} samples x {len(CHANNELS)} channels in {n} chunks of {PER_CHUNK}, "
+          f"{TICKS * len(CHANNELS) * 8 / 1e6:.2f} MB; SQLite WAL at {path}")
+    print(f"write, a transaction per chunk: {w * 1e3:7.1f} ms per pass = {TICKS / w:9.0f} samples/s "
+          f"= {TICKS * PERIOD / w:5.0f} x real time ({n / w:.0f} chunks/s)")
+    print(f"write, TraceWriter (0.5 s batches): {enqueue_s / n * 1e6:.1f} us per write() call; "
+          f"all stored {writer_s * 1e3:.1f} ms after the first")
+    print(f"read whole pass:        median {r * 1e3:6.2f} ms (min {min(read_s) * 1e3:.2f}) "
+          f"= {r / memory_s:4.1f} x the same concatenation in memory ({memory_s * 1e3:.2f} ms)")
+    print(f"read decimated to 2000: median {statistics.median(dec_s) * 1e3:6.2f} ms")
+    engine.dispose()
+
+
+if __name__ == "__main__":
+    main()
