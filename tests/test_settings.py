@@ -58,6 +58,8 @@ def test_bad_values_name_the_field(tmp_path):
     assert {("port",), ("limits", "force_cap"), ("cell", "backend")} <= locs
     with pytest.raises(ValidationError, match="not a SQLAlchemy database URL"):
         Settings(database_url="not a url")
+    with pytest.raises(ValidationError, match="must be below max_correction"):
+        Settings(limits={"min_correction": 5, "max_correction": 1})
     with pytest.raises(ValidationError, match="Extra inputs"):
         Settings(limits={"forcecap": 3})
     with pytest.raises(FileNotFoundError):

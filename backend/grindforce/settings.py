@@ -22,7 +22,7 @@ import os
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 from pydantic_settings import (
     BaseSettings,
     JsonConfigSettingsSource,
@@ -52,14 +52,29 @@ class CellSettings(BaseModel):
 
 
 class SafetyLimits(BaseModel):
-    """Defaults of the safety supervisor (checked in the worker before every send); engineers may change them."""
+    """Defaults of the safety supervisor (checked in the worker before every send); engineers may change them.
+
+    The same fields, defaults and checks as ``grindforce.loop.safety.SafetyLimits`` (the
+    worker's); once both live in one tree this class should simply be that one.
+    """
 
     model_config = ConfigDict(extra="forbid")
-    force_cap: float = Field(DEFAULT_FORCE_CAP, gt=0, le=1e4, description="N: trip above it; no reference above it")
-    max_step: float = Field(0.5, gt=0, le=100, description="mm: largest change of the correction in one tick")
-    max_correction: float = Field(10.0, gt=0, le=1000, description="mm: largest total correction either way")
-    stale_ticks: int = Field(3, ge=1, le=1000, description="ticks in a row without a fresh force sample before a trip")
-    max_overrun_ms: float = Field(14.0, gt=0, le=1000, description="ms a tick may be late before a trip")
+    force_cap: float = Field(DEFAULT_FORCE_CAP, gt=0, le=1e4, description="N: |measured force| above it trips; "
+                             "no profile above it is accepted")
+    max_step: float = Field(10.0, gt=0, le=1e3, description="mm per tick: |u_k - u_(k-1)| above it trips")
+    min_correction: float = Field(-60.0, ge=-1e3, le=1e3, description="mm: u below it trips (away from the work)")
+    max_correction: float = Field(60.0, ge=-1e3, le=1e3, description="mm: u above it trips (into the work)")
+    stale_ticks: int = Field(3, ge=1, le=1000, description="ticks in a row without a fresh sample that trip")
+    overrun_ms: float = Field(14.0, gt=0, le=1e4, description="ms: a tick later than this is an overrun")
+    max_consecutive_overruns: int = Field(3, ge=1, le=1000, description="overruns in a row that trip")
+
+    @model_validator(mode="after")
+    def _window(self):
+        if not self.min_correction < self.max_correction:
+            raise ValueError(
+                f"min_correction ({self.min_correction} mm) must be below max_correction ({self.max_correction} mm)"
+            )
+        return self
 
 
 class AuthSettings(BaseModel):
