@@ -7,6 +7,8 @@ import shutil
 import pytest
 
 from grindforce.api.main import create_app
+from grindforce.store import crud
+from grindforce.store.traces import append_chunk
 
 from .conftest import ROLES, make_settings, start_console
 
@@ -30,6 +32,11 @@ ENDPOINTS = [
     ("PATCH", "/api/compliance-models/{model}", {"description": "d{i}"}, "engineer"),
     ("DELETE", "/api/compliance-models/{spare_model}", None, "engineer"),
     ("GET", "/api/laws", None, "viewer"),
+    ("GET", "/api/runs", None, "viewer"),
+    ("GET", "/api/runs/{run}", None, "viewer"),
+    ("GET", "/api/runs/{run}/trace", None, "viewer"),
+    ("GET", "/api/runs/{run}/trace.csv", None, "viewer"),
+    ("GET", "/api/runs/compare?ids={run}&ids={run}&channels=y", None, "viewer"),
     ("GET", "/api/controller-configs", None, "viewer"),
     ("GET", "/api/controller-configs/{config}", None, "viewer"),
     ("POST", "/api/controller-configs", {"name": "c{i}", "law": {"kind": "nonlinear"}}, "engineer"),
@@ -52,7 +59,7 @@ def test_every_route_is_in_the_matrix(console):
 
     documented = {(m.upper(), shape(p)) for p, ops in console.app.openapi()["paths"].items()
                   if p != "/api/health" for m in ops}
-    assert documented == {(m, shape(p)) for m, p, _, _ in ENDPOINTS}
+    assert documented == {(m, shape(p.split("?")[0])) for m, p, _, _ in ENDPOINTS}
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +84,12 @@ def _ids(console) -> dict:
         assert r.status_code == 201, r.text
         return r.json()["id"]
 
+    with console.app.state.sessions() as s:
+        run = crud.create_run(s, spec={}, limits={}, law="pi", ticks=3)
+        append_chunk(s, run_id=run.id, columns={"k": [0, 1, 2], "y": [0.0, 1.0, 2.0]})
+        s.commit()
     return {
+        "run": run.id,
         "profile": made("/api/profiles", {"name": "p", "profile": PROFILE}),
         "model": made("/api/compliance-models", {"name": "m", "a": 0.3, "b": 0.5}),
         "config": made("/api/controller-configs", {"name": "c", "law": {"kind": "pi"}}),

@@ -75,6 +75,7 @@ def create_app(settings: Settings | None = None, *, supervisor_factory: Supervis
             {"name": "profiles", "description": "desired force profiles r_k (table 5, section 6.2)"},
             {"name": "compliance models", "description": "exponential compliance P(d) = (b/a)(exp(a d) - 1), eq. 67"},
             {"name": "controller configurations", "description": "the laws of section 6 and their parameters"},
+            {"name": "runs", "description": "passes: the spec that ran, its outcome and its traces"},
             {"name": "users", "description": "users, roles and API tokens (admin)"},
             {"name": "audit", "description": "who did what, when (engineer)"},
         ],

@@ -19,7 +19,7 @@ from ..control.laws.params import LawParams
 from ..control.profiles import Profile
 from ..store import crud
 from ..store import models as m
-from ..store.models import Role
+from ..store.models import Role, RunStatus
 
 T = TypeVar("T")
 
@@ -221,6 +221,58 @@ class LawInfo(BaseModel):
     equations: str
     compliance_gains: list[str] = Field(description="fields in mm/N (count/dN in thesis units); others dimensionless")
     json_schema: dict[str, Any] = Field(description="JSON schema of the parameters, to build a form from")
+
+
+# -- runs (read side; starting and aborting passes go through the loop supervisor) -------------
+class RunSummary(BaseModel):
+    """A run without its spec: what a table of runs shows."""
+
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    name: str
+    status: RunStatus = Field(description="created, running, complete, aborted, faulted (see fault) or "
+                                          "interrupted (the server stopped during it)")
+    law: str
+    cell: str
+    profile_id: int | None
+    controller_config_id: int | None
+    compliance_model_id: int | None
+    created_by_id: int | None
+    created_at: datetime
+    started_at: datetime | None
+    ended_at: datetime | None
+    ticks: int = Field(description="planned ticks of force control")
+    samples: int = Field(description="samples stored")
+    metrics: dict[str, Any] | None = Field(description="rms_error, max_error, steady_state_error (N, y - r) ...")
+    fault: dict[str, Any] | None = Field(description="the trip's cause and values, or why it was interrupted")
+
+
+class RunPublic(RunSummary):
+    spec: dict[str, Any] = Field(description="the RunSpec that ran, product units")
+    limits: dict[str, Any] = Field(description="the safety limits in force")
+
+
+class TracePublic(BaseModel):
+    """A run's samples, one array per channel (null where a value is NaN, e.g. psi of a law without one)."""
+
+    run_id: int
+    samples: int = Field(description="samples stored")
+    bucket: int = Field(description="stored samples per pair of points; 1 = every sample")
+    channels: dict[str, list[float | None]]
+
+
+class CompareRun(BaseModel):
+    run: RunSummary
+    channels: dict[str, list[float | None]]
+
+
+class ComparePublic(BaseModel):
+    """Several runs aligned on the tick k (a shorter run is padded with null)."""
+
+    k: list[float]
+    t: list[float] = Field(description="s")
+    bucket: int
+    runs: list[CompareRun]
 
 
 # -- users, tokens, audit ---------------------------------------------------------------------

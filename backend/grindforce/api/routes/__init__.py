@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from . import audit, compliance, controller_configs, health, profiles, users
+from . import audit, compliance, controller_configs, health, profiles, runs, users
 
 routers = [
     health.router,
@@ -10,6 +10,7 @@ routers = [
     compliance.router,
     controller_configs.laws_router,
     controller_configs.router,
+    runs.router,
     users.me_router,
     users.router,
     users.tokens_router,

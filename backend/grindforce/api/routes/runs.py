@@ -1,0 +1,125 @@
+"""Runs, read side: list with filters, one run, its traces (optionally min/max decimated), CSV, comparison.
+
+Starting and aborting passes go through the loop supervisor (``app.state.supervisor``)
+and are added beside these routes.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from datetime import datetime
+from typing import Annotated
+
+import numpy as np
+from fastapi import APIRouter, Query
+from fastapi.responses import Response
+
+from ...control import units
+from ...errors import FieldError
+from ...store import crud
+from ...store.models import RunStatus
+from ...store.traces import decimate, read_trace
+from ..deps import SessionDep, ViewerDep
+from ..schemas import ComparePublic, CompareRun, Page, RunPublic, RunSummary, TracePublic
+from ._common import AUTH, INVALID, NOT_FOUND, Limit, Offset
+
+router = APIRouter(prefix="/api/runs", tags=["runs"], responses=AUTH)
+
+MaxPoints = Query(None, ge=2, le=1_000_000, description="decimate by min/max to at most this many points "
+                                                        "per channel (spikes survive)")
+Channels = Query(None, description="only these channels (repeat the parameter), e.g. channels=r&channels=y")
+
+
+def _aware(name: str, value: datetime | None) -> None:
+    if value is not None and value.tzinfo is None:
+        raise FieldError(("query", name), "give a time zone (e.g. 2024-05-02T10:00:00Z)")
+
+
+def _json_floats(v: np.ndarray) -> list[float | None]:
+    return [None if math.isnan(x) else x for x in v.tolist()]
+
+
+def _trace(session, run_id: int, channels: list[str] | None, max_points: int | None):
+    try:
+        return read_trace(session, run_id=run_id, channels=channels, decimate_to=max_points)
+    except KeyError as exc:
+        raise FieldError(("query", "channels"), exc.args[0]) from None
+
+
+@router.get("", name="runs.list", response_model=Page[RunSummary])
+def list_runs(
+    actor: ViewerDep,
+    session: SessionDep,
+    status: RunStatus | None = None,
+    law: str | None = Query(None, description="the law's kind, e.g. nonlinear"),
+    profile_id: int | None = None,
+    since: datetime | None = Query(None, description="created at or after (ISO 8601 with a zone)"),
+    until: datetime | None = Query(None, description="created before (ISO 8601 with a zone)"),
+    offset: int = Offset,
+    limit: int = Limit,
+):
+    """Runs, newest first."""
+    _aware("since", since)
+    _aware("until", until)
+    rows, total = crud.list_runs(session, status=status, law=law, profile_id=profile_id, since=since, until=until,
+                                 offset=offset, limit=limit)
+    return Page(items=rows, total=total, offset=offset, limit=limit)
+
+
+@router.get("/compare", name="runs.compare", response_model=ComparePublic, responses={**NOT_FOUND, **INVALID})
+def compare(
+    actor: ViewerDep,
+    session: SessionDep,
+    ids: Annotated[list[int], Query(min_length=2, max_length=10, description="run ids (repeat the parameter)")],
+    channels: list[str] = Query(["r", "y", "u"], description="channels to compare"),
+    max_points: int | None = MaxPoints,
+):
+    """Two or more runs side by side: their metrics and their channels aligned on the tick k."""
+    runs = [crud.get_run(session, run_id=i) for i in ids]
+    traces = [_trace(session, r.id, channels, None) for r in runs]
+    n = max((t.samples for t in traces), default=0)
+    k = np.arange(n, dtype=float)
+    aligned = []
+    for trace in traces:
+        cols = {c: np.concatenate([v, np.full(n - v.size, np.nan)]) for c, v in trace.columns.items()}
+        aligned.append(cols)
+    bucket = 1
+    if max_points is not None:
+        k_cols, bucket = decimate({"k": k}, max_points)
+        k = k_cols["k"]
+        aligned = [decimate(cols, max_points)[0] for cols in aligned]
+    return ComparePublic(
+        k=k.tolist(), t=(k * units.SAMPLE_PERIOD).tolist(), bucket=bucket,
+        runs=[CompareRun(run=RunSummary.model_validate(r), channels={c: _json_floats(v) for c, v in cols.items()})
+              for r, cols in zip(runs, aligned)],
+    )
+
+
+@router.get("/{run_id}", name="runs.get", response_model=RunPublic, responses=NOT_FOUND)
+def get_run(run_id: int, actor: ViewerDep, session: SessionDep):
+    return crud.get_run(session, run_id=run_id)
+
+
+@router.get("/{run_id}/trace", name="runs.trace", response_model=TracePublic, responses={**NOT_FOUND, **INVALID})
+def get_trace(run_id: int, actor: ViewerDep, session: SessionDep, channels: list[str] | None = Channels,
+              max_points: int | None = MaxPoints):
+    """Every stored sample of a run (t s, forces N, corrections mm), or a min/max decimation of them."""
+    trace = _trace(session, run_id, channels, max_points)
+    return TracePublic(run_id=run_id, samples=trace.samples, bucket=trace.bucket,
+                       channels={c: _json_floats(v) for c, v in trace.columns.items()})
+
+
+@router.get("/{run_id}/trace.csv", name="runs.csv", responses={**NOT_FOUND, 200: {"content": {"text/csv": {}}}})
+def get_csv(run_id: int, actor: ViewerDep, session: SessionDep, channels: list[str] | None = Channels):
+    """Every stored sample as CSV: a header of channel names, one row per sample, empty cells for NaN."""
+    trace = _trace(session, run_id, channels, None)
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(trace.columns)
+    cols = list(trace.columns.values())
+    for row in zip(*(c.tolist() for c in cols)):
+        writer.writerow(["" if math.isnan(x) else repr(x) for x in row])
+    return Response(buf.getvalue(), media_type="text/csv",
+                    headers={"Content-Disposition": f'attachment; filename="run-{run_id}.csv"'})
