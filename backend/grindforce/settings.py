@@ -42,6 +42,9 @@ class CellSettings(BaseModel):
     """Which cell the loop worker drives, and how."""
 
     model_config = ConfigDict(extra="forbid")
+    name: str = Field("cell", min_length=1, max_length=40, pattern=r"^[A-Za-z0-9_.-]+$",
+                      description="this cell's name: runs are stored under it; several cells may share a database, "
+                                  "and each marks only its own unfinished runs interrupted at startup")
     enabled: bool = Field(True, description="start the loop worker; false serves stored data only (review, tests)")
     backend: CellBackend = Field("simulated", description="simulated plant, VAL-II + Astek, or KUKA RSI")
     options: dict[str, Any] = Field(

@@ -116,8 +116,13 @@ def test_unfinished_runs_become_interrupted_with_their_samples(sessions):
         crud.start_run(s, run=done)
         crud.finish_run(s, run=done, status=RunStatus.complete, metrics={"rms": 0.1})
         s.commit()
+        elsewhere = crud.create_run(s, spec={}, limits={}, law="pi", ticks=10, cell="cell-2")
+        crud.start_run(s, run=elsewhere)
+        s.commit()
     with sessions() as s:
-        assert crud.mark_interrupted_runs(s) == [running.id]
+        assert crud.mark_interrupted_runs(s, cell="cell") == [running.id]
+        assert crud.get_run(s, run_id=elsewhere.id).status is RunStatus.running  # another cell's pass goes on
+        assert crud.mark_interrupted_runs(s) == [elsewhere.id]
         s.commit()
     with sessions() as s:
         run = crud.get_run(s, run_id=running.id)
@@ -128,8 +133,8 @@ def test_unfinished_runs_become_interrupted_with_their_samples(sessions):
         with pytest.raises(ConflictError, match="ended already"):
             crud.finish_run(s, run=run, status=RunStatus.complete)
         rows, total = crud.list_runs(s, status=RunStatus.interrupted)
-        assert total == 1 and rows[0].id == running.id
-        assert crud.list_runs(s, law="pi")[1] == 1
+        assert total == 2 and {r.id for r in rows} == {running.id, elsewhere.id}
+        assert crud.list_runs(s, law="pi")[1] == 2
 
 
 def test_audit_filters_by_prefix_and_pages(session):

@@ -119,7 +119,7 @@ def _open_database(app: FastAPI) -> None:
     app.state.db_revision = migrate.current_revision(engine)
     with app.state.sessions() as session:
         crud.seed_compliance_presets(session)
-        app.state.interrupted_runs = crud.mark_interrupted_runs(session)
+        app.state.interrupted_runs = crud.mark_interrupted_runs(session, cell=settings.cell.name)
         stored = crud.get_stored_setting(session, key=LIMITS_KEY)
         app.state.limits = SafetyLimits.model_validate(stored) if stored else settings.limits
         app.state.bootstrap_token = None

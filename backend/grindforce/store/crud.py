@@ -364,7 +364,7 @@ def create_run(
     law: str,
     ticks: int,
     name: str = "",
-    cell: str = "simulated",
+    cell: str = "cell",
     profile_id: int | None = None,
     controller_config_id: int | None = None,
     compliance_model_id: int | None = None,
@@ -431,9 +431,15 @@ def finish_run(
     return run
 
 
-def mark_interrupted_runs(session: Session) -> list[int]:
-    """Runs left unfinished by a previous server (a crash): mark them ``interrupted``, keeping their samples."""
-    ids = list(session.scalars(select(Run.id).where(Run.status.in_(RunStatus.unfinished()))))
+def mark_interrupted_runs(session: Session, *, cell: str | None = None) -> list[int]:
+    """Runs left unfinished by a previous server (a crash): mark them ``interrupted``, keeping their samples.
+
+    With ``cell``, only that cell's runs (other cells sharing the database may be running theirs).
+    """
+    q = select(Run.id).where(Run.status.in_(RunStatus.unfinished()))
+    if cell is not None:
+        q = q.where(Run.cell == cell)
+    ids = list(session.scalars(q))
     if ids:
         session.execute(
             update(Run)

@@ -16,7 +16,6 @@ from typing import Any
 
 from sqlalchemy import (
     JSON,
-    DateTime,
     Enum,
     Float,
     ForeignKey,
@@ -175,7 +174,7 @@ class Run(Base):
     spec: Mapped[dict[str, Any]]
     limits: Mapped[dict[str, Any]]
     law: Mapped[str] = mapped_column(String(40), index=True)
-    cell: Mapped[str] = mapped_column(String(40), default="simulated")
+    cell: Mapped[str] = mapped_column(String(40), default="cell")  # the name of the cell it ran on
     profile_id: Mapped[int | None] = mapped_column(ForeignKey("profiles.id", ondelete="RESTRICT"), index=True)
     controller_config_id: Mapped[int | None] = mapped_column(
         ForeignKey("controller_configs.id", ondelete="RESTRICT"), index=True
