@@ -4,15 +4,22 @@ The worker drives a cell like this (section 6.1's VAL-II program)::
 
     cell.connect()
     cell.tare()                      # sensor bias: zero force and moments, gravity removed
-    cell.approach()                  # APPROS/MOVES PSTART: from a gap to the start of the path
+    cell.approach(stop)              # APPROS/MOVES PSTART: from a gap to the start of the path
     clock = cell.clock() or DeadlineClock(T)
+    clock.start()
     for k in range(N):
         late = clock.wait()          # the next 28 ms tick (the robot's interrupt on hardware)
         s = cell.read_force()        # the force measured at it
         ... law ... safety ...
         cell.send(u)                 # tool-z correction, mm, absolute w.r.t. the nominal path
-    cell.depart()                    # DEPARTS 50: retract along -tool z
+    clock.wait(); cell.read_force()  # NOALTER at the next tick, then
+    cell.depart()                    # DEPARTS 50: retract along -tool z (replaces that tick's send)
+    for j in range(cell.retract_ticks):
+        clock.wait(); cell.read_force()   # the retract takes effect; then
+    cell.in_contact()                # False: the tool is clear of the work
     cell.close()
+
+A safety trip or an abort at tick k calls ``depart()`` in place of tick k's send.
 
 Units: force N (+ = pushing), correction mm (+ = into the work), time ns (monotonic).
 A backend raises :class:`CellError` (or a subclass) for link failures; the worker
@@ -22,6 +29,7 @@ turns those into a safety trip, never an exception out of the loop.
 from __future__ import annotations
 
 import abc
+import threading
 from dataclasses import dataclass, field
 
 
@@ -65,6 +73,9 @@ class TickClock(abc.ABC):
 
     period_ns: int
 
+    def start(self) -> None:
+        """Called once just before the first tick of force control (the first tick is one period later)."""
+
     @abc.abstractmethod
     def wait(self) -> int:
         """Block until the next tick; return its lateness in ns (>= 0)."""
@@ -74,6 +85,10 @@ class Cell(abc.ABC):
     """A robot with a force sensor, seen from the loop."""
 
     name: str = "cell"
+    retract_ticks: int = 0
+    """Ticks after :meth:`depart` within which the tool is out of contact (the bound the
+    worker keeps ticking through, reading the force). 0: ``depart()`` itself blocks
+    until the tool is clear."""
 
     @abc.abstractmethod
     def connect(self) -> None: ...
@@ -83,8 +98,13 @@ class Cell(abc.ABC):
         """Bias the force sensor so that the current reading is zero (no contact)."""
 
     @abc.abstractmethod
-    def approach(self) -> None:
-        """Move to the start of the path (PSTART), out of contact or just touching."""
+    def approach(self, stop: threading.Event | None = None) -> None:
+        """Move to the start of the path (PSTART), out of contact or just touching.
+
+        Args:
+            stop: Set by the worker on abort or a trip; the approach then returns early
+                (the tool still out of contact) and the worker departs.
+        """
 
     def clock(self) -> TickClock | None:
         """The cell's own clock when the robot paces the loop (hardware); None for the worker's."""
@@ -100,7 +120,15 @@ class Cell(abc.ABC):
 
     @abc.abstractmethod
     def depart(self) -> None:
-        """Retract along -tool z (DEPARTS); after it the tool is out of contact."""
+        """Retract along -tool z (DEPARTS 50), in place of this tick's send.
+
+        Later ``send`` calls are ignored; the tool is out of contact within
+        :attr:`retract_ticks` ticks.
+        """
+
+    def in_contact(self) -> bool | None:
+        """Whether the tool touches the work now; None if the cell cannot tell."""
+        return None
 
     @abc.abstractmethod
     def close(self) -> None: ...

@@ -1,0 +1,494 @@
+"""One pass, tick by tick: the part of the worker that needs no process.
+
+:class:`PassRunner` owns the state machine, the cell, the law and the safety
+supervisor of one armed pass, and runs it::
+
+    for k in range(N):                      # FORCE_CONTROL, eq. 69's k = 0..N-1
+        late = clock.wait()                 # the 28 ms tick
+        s = cell.read_force()               # y_k
+        trip = safety.check_sample(...)     # force cap, NaN, stale, overruns
+        u = controller.step(k, y_k)         # u_(k+n): the law (open loop for k < n, eq. 69)
+        trip = safety.check_command(...)    # step limit, correction window, NaN
+        cell.send(u)                        # or, after a trip or an abort, cell.depart()
+        record(k, t, r, y, u, du, psi, d, force, position, state, lateness)
+    DEPART: cell.depart(), then cell.retract_ticks more ticks (read and recorded)
+
+It does no math of its own: the law comes from ``spec.law.build`` through
+:func:`grindforce.control.simulate.build`, the plant lives in the cell. With the
+free-running clock and the simulated cell a pass gives exactly the arrays of
+:func:`grindforce.control.simulate.simulate` for the same RunSpec.
+
+The worker process (:mod:`grindforce.loop.worker`) wraps a runner with its
+threads; tests run a runner in-process with the free-running clock.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import threading
+import time
+import uuid
+from datetime import datetime, timezone
+from typing import Callable
+
+import numpy as np
+from pydantic import ValidationError
+
+from ..cell.base import Cell, CellError
+from ..cell.simulated import SimulatedCell
+from ..commands._common import format_validation_error
+from ..control import units
+from ..control.profiles import Step
+from ..control.simulate import build, tracking_metrics
+from ..control.spec import RunSpec
+from .clock import DeadlineClock, FreeRunningClock, LatenessHistogram, lateness_summary
+from .passes import ACTIVE, CommandResult, PassMachine, PassState
+from .safety import SafetyLimits, SafetySupervisor, Trip
+
+S = PassState
+
+COLUMNS = ("k", "t", "r", "y", "u", "du", "psi", "d", "force", "position", "state", "lateness_ms")
+"""One sample row. t = k T, s; r, y, force N; u, du, d, position mm; lateness ms.
+
+r, u, du and psi are NaN where there is none (psi for laws without a prediction,
+u and du at a tick whose send was replaced by the retract, all four during DEPART);
+d, force and position are the simulated truth (NaN from hardware).
+"""
+
+STOP_REASONS = {
+    "abort": ("abort", "aborted by the operator"),
+    "shutdown": ("shutdown", "the worker is shutting down"),
+    "parent_lost": ("parent_lost", "the process that started the worker went away"),
+    "terminated": ("terminated", "the worker was sent SIGTERM"),
+}
+ABORT_CAUSES = ("abort", "shutdown")
+"""Stops that end ABORTED; every other stop or trip ends FAULTED."""
+
+
+def _finite_or_none(x):
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else None
+    return x
+
+
+def rows_to_arrays(rows, columns=COLUMNS) -> dict[str, np.ndarray]:
+    """Sample rows -> one array per column (``state`` as strings, ``k`` as ints)."""
+    out = {}
+    cols = list(zip(*rows)) if rows else [()] * len(columns)
+    for name, col in zip(columns, cols):
+        if name == "state":
+            out[name] = np.asarray(col, dtype=str)
+        elif name == "k":
+            out[name] = np.asarray(col, dtype=np.int64)
+        else:
+            out[name] = np.asarray(col, dtype=float)
+    return out
+
+
+class PassRunner:
+    """The pass state machine driving a cell (see the module docstring).
+
+    Args:
+        clock: "realtime" (a :class:`~grindforce.loop.clock.DeadlineClock` on 28 ms)
+            or "free" (ticks back to back). A cell whose :meth:`~grindforce.cell.base.Cell.clock`
+            returns a clock (the robot paces the loop) overrides both.
+        cell_factory: ``factory(spec) -> Cell``; default the simulated cell of the spec.
+        emit: Called with every event dict (state, fault, result).
+        on_sample: Called with every sample row (a tuple in :data:`COLUMNS` order).
+    """
+
+    def __init__(self, clock: str = "free", cell_factory: Callable[[RunSpec], Cell] | None = None,
+                 emit: Callable[[dict], None] | None = None, on_sample: Callable[[tuple], None] | None = None):
+        if clock not in ("realtime", "free"):
+            raise ValueError(f"clock must be 'realtime' or 'free', got {clock!r}")
+        self.mode = clock
+        self.cell_factory = cell_factory or SimulatedCell.from_spec
+        self._emit = emit or (lambda event: None)
+        self._on_sample = on_sample
+        self.stop = threading.Event()
+        """Set to end the pass early (abort, shutdown, parent lost); interrupts the approach too."""
+        self.stop_reason: str | None = None
+        self.machine = PassMachine(on_change=self._state_changed)
+        self.run_id: str | None = None
+        self.spec: RunSpec | None = None
+        self.limits: SafetyLimits | None = None
+        self.cell: Cell | None = None
+        self.cell_name: str | None = None
+        self.controller = None
+        self.safety: SafetySupervisor | None = None
+        self.clock = None
+        self.rows: list[tuple] = []
+        self.histogram = LatenessHistogram()
+        self.record: dict | None = None
+        """The last finished pass's run record."""
+        self.retracted = True
+        """False from the start of an approach until a retract has cleared the tool."""
+        self.in_contact: bool | None = False
+
+    # -- state --------------------------------------------------------------
+    @property
+    def state(self) -> str:
+        return self.machine.state.value
+
+    @property
+    def legal_commands(self) -> list[str]:
+        return self.machine.legal
+
+    def _state_changed(self, machine: PassMachine) -> None:
+        self._emit({"type": "state", "state": machine.state.value, "legal": machine.legal,
+                    "run_id": self.run_id, "fault": machine.fault})
+
+    def _refused(self, command: str) -> CommandResult | None:
+        reason = self.machine.refusal(command)
+        return None if reason is None else self.machine.result(False, reason)
+
+    # -- commands -----------------------------------------------------------
+    def arm(self, spec, limits=None, run_id: str | None = None) -> CommandResult:
+        """Validate the spec against the limits, build the law, connect and tare the cell: ARMED."""
+        if (refused := self._refused("arm")) is not None:
+            return refused
+        try:
+            spec = spec if isinstance(spec, RunSpec) else RunSpec.model_validate(spec)
+        except ValidationError as exc:
+            return self.machine.result(False, f"spec: {format_validation_error(exc)}")
+        try:
+            limits = SafetyLimits() if limits is None else (
+                limits if isinstance(limits, SafetyLimits) else SafetyLimits.model_validate(limits))
+        except ValidationError as exc:
+            return self.machine.result(False, f"limits: {format_validation_error(exc)}")
+        try:
+            _, controller, r, _ = build(spec)
+        except (ValueError, ArithmeticError) as exc:
+            return self.machine.result(False, f"spec: {exc}")
+        peak = int(np.argmax(r))
+        if r[peak] > limits.force_cap:
+            return self.machine.result(
+                False, f"profile: force {r[peak]:.4g} N at tick {peak} is above the safety cap "
+                       f"limits.force_cap = {limits.force_cap:g} N")
+        self._close_cell()
+        try:
+            cell = self.cell_factory(spec)
+            cell.connect()
+            cell.tare()
+        except Exception as exc:  # a backend's failure is a refusal, never a crash of the worker
+            self._close_cell(locals().get("cell"))
+            return self.machine.result(False, f"cell: {exc}")
+        self.spec, self.limits, self.cell, self.controller = spec, limits, cell, controller
+        self.cell_name = getattr(cell, "name", type(cell).__name__)
+        self._r = r.tolist()
+        self.run_id = run_id or uuid.uuid4().hex
+        self.rows = []
+        self.record = None
+        self.retracted, self.in_contact = True, cell.in_contact()
+        self.machine.to(S.ARMED)
+        return self.machine.result(True, f"armed: {spec.ticks} ticks, sensor tared")
+
+    def tare(self) -> CommandResult:
+        if (refused := self._refused("tare")) is not None:
+            return refused
+        try:
+            self.cell.tare()
+        except Exception as exc:
+            return self.machine.result(False, f"cell: {exc}")
+        return self.machine.result(True, "sensor tared")
+
+    def reset(self) -> CommandResult:
+        if (refused := self._refused("reset")) is not None:
+            return refused
+        self._close_cell()
+        self.spec = self.limits = self.controller = None
+        self.machine.to(S.IDLE)
+        return self.machine.result(True, "reset")
+
+    def abort(self, reason: str = "abort") -> CommandResult:
+        """Abort: in ARMED at once (the tool has not moved), during a pass by stopping it."""
+        if (refused := self._refused("abort")) is not None:
+            return refused
+        if self.machine.state in ACTIVE:
+            self.request_stop(reason)
+            return self.machine.result(True, "abort requested: retracting")
+        self._end_armed(reason)
+        return self.machine.result(True, "aborted before the approach")
+
+    def request_stop(self, reason: str) -> None:
+        """End the running pass early (thread-safe; the first reason wins)."""
+        if not self.stop.is_set():
+            self.stop_reason = reason
+            self.stop.set()
+
+    def begin(self) -> CommandResult:
+        """Accept ``start``: the state becomes APPROACH; :meth:`run` then runs the pass."""
+        if (refused := self._refused("start")) is not None:
+            return refused
+        self.stop.clear()
+        self.stop_reason = None
+        self.machine.to(S.APPROACH)
+        return self.machine.result(True, "started")
+
+    def start_pass(self, poll: Callable[[], None] | None = None) -> CommandResult:
+        """``begin`` then ``run`` (in-process use): returns once the pass has ended."""
+        result = self.begin()
+        if result.ok:
+            self.run(poll)
+        return result
+
+    def shutdown(self, reason: str = "shutdown") -> None:
+        """Retract whatever is armed or running and close the cell (call from the tick thread)."""
+        if self.machine.state == S.ARMED:
+            self._end_armed(reason)
+        self._close_cell()
+
+    # -- the pass -----------------------------------------------------------
+    def run(self, poll: Callable[[], None] | None = None) -> dict:
+        """Run the started pass to COMPLETE, ABORTED or FAULTED; returns the run record.
+
+        Args:
+            poll: Called once per tick (the worker handles commands there).
+        """
+        if self.machine.state != S.APPROACH:
+            raise RuntimeError(f"run() needs a started pass (APPROACH), the state is {self.state}")
+        cell, ctl = self.cell, self.controller
+        self.safety = SafetySupervisor(self.limits)
+        own = cell.clock()
+        self.clock = own if own is not None else (DeadlineClock() if self.mode == "realtime" else FreeRunningClock())
+        self.histogram = LatenessHistogram()
+        self.rows = []
+        self._period_s = self.clock.period_ns * 1e-9 if own is not None else units.SAMPLE_PERIOD
+        started_wall, started = time.time(), time.perf_counter()
+        realtime = self.mode == "realtime" or own is not None
+        if realtime:  # no collector pauses in the tick; objects from arming are left alone
+            gc.collect()
+            gc.freeze()
+            gc.disable()
+        self.retracted = False
+        ending: Trip | None = None
+        fc_ticks = 0
+        try:
+            try:
+                cell.approach(self.stop)
+            except Exception as exc:
+                ending = Trip(-1, "cell_error", f"approach failed: {exc}", {"error": type(exc).__name__},
+                              state=S.APPROACH.value)
+            if ending is None and self.stop.is_set():
+                ending = self._stop_trip(-1, S.APPROACH)
+            if ending is None:
+                self.machine.to(S.FORCE_CONTROL)
+                ending, fc_ticks = self._force_control(cell, ctl, poll)
+            retract = self._depart(cell, fc_ticks, ending, poll)
+        finally:
+            if realtime:
+                gc.enable()
+                gc.unfreeze()
+        if ending is None and retract["in_contact"] is True:
+            ending = Trip(fc_ticks, "retract_failed",
+                          f"still in contact {retract['bound_ticks']} ticks after the retract",
+                          {"bound_ticks": retract["bound_ticks"]}, state=S.DEPART.value)
+        if ending is None and self.stop.is_set():
+            ending = self._stop_trip(fc_ticks, S.DEPART)  # aborted while departing
+        final = S.COMPLETE if ending is None else (S.ABORTED if ending.cause in ABORT_CAUSES else S.FAULTED)
+        fault = ending.to_dict() if final == S.FAULTED else None
+        if fault is not None:
+            self._emit({"type": "fault", "run_id": self.run_id, **fault})
+        self._close_cell()
+        self.record = self._make_record(final, fault, ending, fc_ticks, retract, started_wall,
+                                        time.perf_counter() - started)
+        self.machine.to(final, fault)
+        self._emit({"type": "result", "run_id": self.run_id, "record": self.record})
+        self.stop.clear()
+        return self.record
+
+    def _stop_trip(self, tick: int, state: PassState) -> Trip:
+        cause, message = STOP_REASONS.get(self.stop_reason, ("abort", "stopped"))
+        return Trip(tick, cause, message, {}, state=state.value)
+
+    def _force_control(self, cell: Cell, ctl, poll):
+        """k = 0..N-1 (eq. 69); returns (the trip or stop that ended it early or None, ticks run)."""
+        rows, on_sample = self.rows, self._on_sample
+        hist_add = self.histogram.add
+        clock, safety, stop = self.clock, self.safety, self.stop
+        wait, read, step, send = clock.wait, cell.read_force, ctl.step, cell.send
+        check_sample, check_command = safety.check_sample, safety.check_command
+        r, T, predicts = self._r, self._period_s, ctl.has_prediction
+        nan, state = math.nan, S.FORCE_CONTROL.value
+        u_prev = 0.0
+        clock.start()
+        for k in range(ctl.length):
+            late = wait()
+            hist_add(late)
+            y = u = du = psi = d = force = pos = nan
+            trip = None
+            try:
+                s = read()
+            except Exception as exc:
+                trip = Trip(k, "cell_error", f"read_force failed: {exc}", {"error": type(exc).__name__})
+            else:
+                y, ex = s.force, s.extra
+                d, force, pos = ex.get("d", nan), ex.get("force", nan), ex.get("position", nan)
+                trip = check_sample(k, s, late)
+                if trip is None and stop.is_set():
+                    trip = self._stop_trip(k, S.FORCE_CONTROL)
+                if trip is None:
+                    try:
+                        u = step(k, y)
+                        if predicts:
+                            psi = ctl.psi
+                    except Exception as exc:
+                        trip = Trip(k, "controller_error", f"the law raised {type(exc).__name__}: {exc}",
+                                    {"y": y, "error": type(exc).__name__})
+                if trip is None:
+                    trip = check_command(k, u, u_prev)
+                if trip is None:
+                    try:
+                        send(u)
+                    except Exception as exc:
+                        trip = Trip(k, "cell_error", f"send failed: {exc}", {"u": u, "error": type(exc).__name__})
+            if trip is not None:
+                trip.state = state
+                u = nan  # not sent: this tick's send is the retract
+            else:
+                du = u - u_prev
+                u_prev = u
+            row = (k, k * T, r[k], y, u, du, psi, d, force, pos, state, late * 1e-6)
+            rows.append(row)
+            if on_sample is not None:
+                on_sample(row)
+            if trip is not None:
+                return trip, k + 1
+            if poll is not None:
+                poll()
+        return None, ctl.length
+
+    def _depart(self, cell: Cell, k: int, ending: Trip | None, poll) -> dict:
+        """DEPART: the retract (at the next tick after a complete pass), then its bound of ticks."""
+        self.machine.to(S.DEPART)
+        clock, rows, on_sample, hist_add = self.clock, self.rows, self._on_sample, self.histogram.add
+        nan, state, T = math.nan, S.DEPART.value, self._period_s
+        bound = int(getattr(cell, "retract_ticks", 0) or 0)
+        approached = ending is None or ending.tick >= 0  # a trip or stop in APPROACH has tick -1
+
+        def tick(k):
+            late = clock.wait()
+            hist_add(late)
+            y = d = force = pos = nan
+            try:
+                s = cell.read_force()
+                y, ex = s.force, s.extra
+                d, force, pos = ex.get("d", nan), ex.get("force", nan), ex.get("position", nan)
+            except Exception:
+                pass  # the retract goes on whatever the sensor does
+            row = (k, k * T, nan, y, nan, nan, nan, d, force, pos, state, late * 1e-6)
+            rows.append(row)
+            if on_sample is not None:
+                on_sample(row)
+            if poll is not None:
+                poll()
+
+        if ending is None:  # NOALTER at the next interrupt, then DEPARTS
+            tick(k)
+            k += 1
+        depart_error = None
+        try:
+            cell.depart()
+        except Exception as exc:
+            depart_error = f"{type(exc).__name__}: {exc}"
+        cleared_after = None
+        for j in range(bound if approached else 0):
+            tick(k + j)
+            contact = cell.in_contact()
+            if contact is False and cleared_after is None:
+                cleared_after = j + 1
+            elif contact:
+                cleared_after = None
+        contact = cell.in_contact()
+        if contact is False and cleared_after is None:
+            cleared_after = 0
+        self.in_contact = contact
+        self.retracted = contact is not True and depart_error is None
+        return {"bound_ticks": bound, "cleared_after_ticks": cleared_after, "in_contact": contact,
+                "depart_error": depart_error}
+
+    def _end_armed(self, reason: str) -> None:
+        """Abort or stop in ARMED: the tool never left the approach point; depart anyway, to be sure."""
+        try:
+            self.cell.depart()
+        except Exception:
+            pass
+        self.in_contact = self.cell.in_contact()
+        self.retracted = self.in_contact is not True
+        cause, message = STOP_REASONS.get(reason, ("abort", "stopped"))
+        ending = Trip(-1, cause, message, {}, state=S.ARMED.value)
+        final = S.ABORTED if cause in ABORT_CAUSES else S.FAULTED
+        fault = ending.to_dict() if final == S.FAULTED else None
+        self._close_cell()
+        self.rows = []
+        self.record = self._make_record(final, fault, ending, 0, {"bound_ticks": 0, "cleared_after_ticks": 0,
+                                                                  "in_contact": self.in_contact,
+                                                                  "depart_error": None}, time.time(), 0.0)
+        self.machine.to(final, fault)
+        self._emit({"type": "result", "run_id": self.run_id, "record": self.record})
+
+    def _close_cell(self, cell: Cell | None = None) -> None:
+        cell = cell or self.cell
+        if cell is not None:
+            try:
+                cell.close()
+            except Exception:
+                pass
+        if cell is self.cell:
+            self.cell = None
+
+    # -- the record ---------------------------------------------------------
+    def samples(self) -> dict[str, np.ndarray]:
+        """The last pass's samples, one array per column of :data:`COLUMNS`."""
+        return rows_to_arrays(self.rows)
+
+    def _make_record(self, final, fault, ending, fc_ticks, retract, started_wall, duration) -> dict:
+        spec, limits = self.spec, self.limits
+        rows = self.rows
+        fc = [row for row in rows if row[10] == S.FORCE_CONTROL.value and math.isfinite(row[3])]
+        metrics = {}
+        if len(fc) > spec.delay:
+            a = rows_to_arrays(fc)
+            step = spec.to_product().profile if isinstance(spec.profile, Step) else None
+            metrics = {k: _finite_or_none(v) for k, v in tracking_metrics(a["t"], a["r"], a["y"], spec.delay,
+                                                                            step).items()}
+        lateness = lateness_summary([row[11] for row in rows], limits.overrun_ms)
+        lateness = {k: _finite_or_none(v) for k, v in lateness.items()}
+        lateness["missed"] = int(getattr(self.clock, "missed", 0) or 0) if self.clock is not None else 0
+        ended = None
+        if ending is not None and final == S.ABORTED:
+            ended = {"tick": ending.tick, "cause": ending.cause, "message": ending.message, "state": ending.state}
+        return {
+            "run_id": self.run_id,
+            "state": final.value,
+            "fault": fault,
+            "aborted": ended,
+            "spec": spec.model_dump(mode="json"),
+            "limits": limits.model_dump(),
+            "cell": self.cell_name,
+            "clock": self._clock_name(),
+            "units": "product",
+            "columns": list(COLUMNS),
+            "rows": len(rows),
+            "ticks": spec.ticks,
+            "force_control_ticks": fc_ticks,
+            "metrics": metrics,
+            "lateness": lateness,
+            "stale_samples": self.safety.stale_samples if self.safety is not None else 0,
+            "retract": retract,
+            "started_at": datetime.fromtimestamp(started_wall, timezone.utc).isoformat(),
+            "duration_s": duration,
+        }
+
+    def _clock_name(self) -> str:
+        if self.clock is None:
+            return self.mode
+        if isinstance(self.clock, DeadlineClock):
+            return "realtime"
+        if isinstance(self.clock, FreeRunningClock):
+            return "free"
+        return "cell"
+
+
+__all__ = ["PassRunner", "COLUMNS", "rows_to_arrays", "ABORT_CAUSES"]

@@ -1,0 +1,146 @@
+"""The safety supervisor: checks run in the worker before every send.
+
+A check never clamps: a value outside its limit *trips*, the trip is recorded with
+the tick, the cause and the values that caused it, and the tick's send is replaced
+by the retract (:meth:`grindforce.cell.base.Cell.depart`). The pass then ends
+FAULTED.
+
+Causes (:data:`CAUSES`):
+
+* ``non_finite``: the measured force or the computed correction is NaN or infinite.
+* ``force_cap``: |measured force| above ``force_cap`` (45 N by default, a little
+  above the thesis' 40 N maximum).
+* ``stale_sample``: no fresh sensor sample (a new sequence number) for
+  ``stale_ticks`` ticks in a row.
+* ``overrun``: ``max_consecutive_overruns`` ticks in a row later than ``overrun_ms``.
+* ``step_limit``: |u_k - u_(k-1)| above ``max_step`` (mm per tick).
+* ``correction_window``: u_k outside [``min_correction``, ``max_correction``] mm
+  (the total correction with respect to the nominal path).
+
+The worker adds ``cell_error`` (the cell raised :class:`~grindforce.cell.base.CellError`),
+``controller_error`` (the law raised), ``parent_lost`` (the process that started the
+worker went away), ``terminated`` (SIGTERM) and ``retract_failed`` (still in contact
+after the retract's bound).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from ..cell.base import ForceSample
+
+SUPERVISOR_CAUSES = ("non_finite", "force_cap", "stale_sample", "overrun", "step_limit", "correction_window")
+WORKER_CAUSES = ("cell_error", "controller_error", "parent_lost", "terminated", "retract_failed")
+CAUSES = SUPERVISOR_CAUSES + WORKER_CAUSES
+
+
+class SafetyLimits(BaseModel):
+    """The limits of one cell (product units: N, mm, ms).
+
+    The defaults cover every well-behaved table 5 run of the thesis' laws on the
+    shipped compliance presets, including +-15 % ramps over a 1024-tick pass
+    (the largest first-tick step, the eq. 47 initial deflection, is about 8 mm; the
+    largest total correction about 46 mm).
+    """
+
+    model_config = ConfigDict(extra="forbid")
+    force_cap: float = Field(45.0, gt=0, le=1e4, description="N: |measured force| above it trips")
+    max_step: float = Field(10.0, gt=0, le=1e3, description="mm per tick: |u_k - u_(k-1)| above it trips")
+    min_correction: float = Field(-60.0, ge=-1e3, le=1e3, description="mm: u below it trips (away from the work)")
+    max_correction: float = Field(60.0, ge=-1e3, le=1e3, description="mm: u above it trips (into the work)")
+    stale_ticks: int = Field(3, ge=1, le=1000, description="ticks in a row without a fresh sample that trip")
+    overrun_ms: float = Field(14.0, gt=0, le=1e4, description="ms: a tick later than this is an overrun")
+    max_consecutive_overruns: int = Field(3, ge=1, le=1000, description="overruns in a row that trip")
+
+    @model_validator(mode="after")
+    def _window(self):
+        if not self.min_correction < self.max_correction:
+            raise ValueError(
+                f"min_correction ({self.min_correction} mm) must be below max_correction ({self.max_correction} mm)"
+            )
+        return self
+
+
+@dataclass
+class Trip:
+    """One safety trip: when, why, and the values that caused it."""
+
+    tick: int
+    cause: str
+    message: str
+    values: dict = field(default_factory=dict)
+    state: str = ""
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["values"] = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in self.values.items()}
+        return d
+
+
+class SafetySupervisor:
+    """Per-pass state of the checks (stale and overrun counters).
+
+    Call :meth:`check_sample` right after the force is read and :meth:`check_command`
+    right before it is sent; each returns a :class:`Trip` or None.
+    """
+
+    def __init__(self, limits: SafetyLimits):
+        self.limits = limits
+        self._overrun_ns = int(limits.overrun_ms * 1e6)
+        self._stale = 0
+        self._overruns = 0
+        self._last_sequence: int | None = None
+        self.overruns = 0
+        """Overruns in the whole pass."""
+        self.stale_samples = 0
+        """Ticks without a fresh sample in the whole pass."""
+
+    def check_sample(self, tick: int, sample: ForceSample, lateness_ns: int) -> Trip | None:
+        lim = self.limits
+        late = lateness_ns > self._overrun_ns
+        if late:
+            self._overruns += 1
+            self.overruns += 1
+        else:
+            self._overruns = 0
+        fresh = sample.fresh and sample.sequence != self._last_sequence
+        self._last_sequence = sample.sequence
+        if fresh:
+            self._stale = 0
+        else:
+            self._stale += 1
+            self.stale_samples += 1
+        y = sample.force
+        if not math.isfinite(y):
+            return Trip(tick, "non_finite", f"measured force is {y}", {"y": y})
+        if abs(y) > lim.force_cap:
+            return Trip(tick, "force_cap", f"measured force {y:.3f} N beyond the cap of {lim.force_cap:g} N",
+                        {"y": y, "force_cap": lim.force_cap})
+        if self._stale >= lim.stale_ticks:
+            return Trip(tick, "stale_sample", f"no fresh force sample for {self._stale} ticks",
+                        {"ticks": self._stale, "sequence": sample.sequence, "stale_ticks": lim.stale_ticks})
+        if self._overruns >= lim.max_consecutive_overruns:
+            return Trip(tick, "overrun", f"{self._overruns} ticks in a row later than {lim.overrun_ms:g} ms",
+                        {"consecutive": self._overruns, "lateness_ms": lateness_ns * 1e-6,
+                         "overrun_ms": lim.overrun_ms})
+        return None
+
+    def check_command(self, tick: int, u: float, u_prev: float) -> Trip | None:
+        lim = self.limits
+        if not math.isfinite(u):
+            return Trip(tick, "non_finite", f"correction is {u}", {"u": u})
+        du = u - u_prev
+        if abs(du) > lim.max_step:
+            return Trip(tick, "step_limit", f"correction step {du:.3f} mm beyond {lim.max_step:g} mm per tick",
+                        {"u": u, "u_prev": u_prev, "du": du, "max_step": lim.max_step})
+        if not lim.min_correction <= u <= lim.max_correction:
+            return Trip(tick, "correction_window",
+                        f"correction {u:.3f} mm outside [{lim.min_correction:g}, {lim.max_correction:g}] mm",
+                        {"u": u, "min_correction": lim.min_correction, "max_correction": lim.max_correction})
+        return None
+
+
+__all__ = ["SafetyLimits", "SafetySupervisor", "Trip", "CAUSES", "SUPERVISOR_CAUSES", "WORKER_CAUSES"]
