@@ -135,6 +135,10 @@ class PassRunner:
     def legal_commands(self) -> list[str]:
         return self.machine.legal
 
+    def announce(self) -> None:
+        """Emit the current state (the worker's first event)."""
+        self._state_changed(self.machine)
+
     def _state_changed(self, machine: PassMachine) -> None:
         self._emit({"type": "state", "state": machine.state.value, "legal": machine.legal,
                     "run_id": self.run_id, "fault": machine.fault})

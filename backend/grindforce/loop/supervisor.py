@@ -1,0 +1,364 @@
+"""The object the server and the CLI use to run the loop worker process.
+
+::
+
+    sup = LoopSupervisor(clock="realtime")       # or "free"; cell_factory(spec) -> Cell
+    sup.start()                                  # spawn; returns once the worker reports IDLE
+    unsubscribe = sup.subscribe(callback)        # callback(event) from the reader thread
+    sup.arm(spec, limits, run_id)                # -> CommandResult(ok, reason, state)
+    sup.start_pass(); sup.abort(); sup.tare(); sup.reset()
+    sup.state, sup.legal_commands, sup.stats
+    record = sup.run_pass(spec)                  # arm + start + wait; with the sample arrays
+    sup.shutdown()                               # retract first, then exit
+
+Events (dicts) passed to subscribers, in the worker's order:
+
+* ``{"type": "state", "state", "legal", "run_id", "fault"}`` on every transition;
+* ``{"type": "samples", "run_id", "columns", "rows"}`` about every 100 ms, every row
+  of the pass in order (:data:`~grindforce.loop.runner.COLUMNS`; NaN where a
+  channel has no value, see there);
+* ``{"type": "fault", "run_id", "tick", "cause", "message", "values", "state"}``;
+* ``{"type": "stats", "run_id", "ticks", "p50_ms", "p99_ms", "max_ms", "mean_ms",
+  "overruns", "missed", ...}`` every second of a pass (live, from a histogram with
+  10 us bins) and once at its end (exact);
+* ``{"type": "result", "run_id", "record"}`` when the pass has ended: final state,
+  fault, counts, metrics, lateness, retract, the spec snapshot and the limits;
+* ``{"type": "hello", ...}`` (worker pid, scheduling), ``{"type": "bye", ...}`` and
+  ``{"type": "exit", "exitcode"}`` when the worker process has gone.
+
+Callbacks run in the supervisor's reader thread, one after another: a callback
+that blocks delays the events after it (never the loop: the worker buffers) and
+should hand off to a queue. A callback's exception is caught and ignored.
+
+Command replies carry the state at the time of the reply: after ``abort()`` of a
+running pass the state is still FORCE_CONTROL (or APPROACH); DEPART and ABORTED
+follow as events.
+"""
+
+from __future__ import annotations
+
+import atexit
+import math
+import multiprocessing
+import os
+import threading
+import time
+import uuid
+from typing import Callable
+
+from ..control import units
+from ..control.spec import RunSpec
+from .passes import CommandResult, PassState, legal_commands
+from .runner import COLUMNS, rows_to_arrays
+from .safety import SafetyLimits
+from .worker import WorkerConfig, worker_main
+
+
+class LoopError(RuntimeError):
+    """The loop worker could not do what was asked (did not start, refused, timed out)."""
+
+    def __init__(self, message: str, result: CommandResult | None = None):
+        super().__init__(message)
+        self.result = result
+
+
+class LoopSupervisor:
+    """Starts and commands the loop worker process.
+
+    Args:
+        clock: "realtime" (28 ms deadline clock) or "free" (ticks back to back).
+        cell_factory: Picklable ``factory(spec) -> Cell``, called in the worker at each
+            arm; default the simulated cell of the armed spec.
+        exit_note: A file the worker writes a JSON note to as it exits (reason, state,
+            whether the tool was retracted).
+        priority: SCHED_FIFO priority of the worker in real-time mode (None: none).
+        cpu: Pin the worker to this CPU (None: no pinning).
+        command_timeout: s to wait for a command's reply.
+        start_timeout: s to wait for the worker to come up.
+    """
+
+    def __init__(self, clock: str = "realtime", cell_factory: Callable | None = None, *,
+                 exit_note: str | os.PathLike | None = None, priority: int | None = 10, cpu: int | None = None,
+                 command_timeout: float = 30.0, start_timeout: float = 60.0):
+        if clock not in ("realtime", "free"):
+            raise ValueError(f"clock must be 'realtime' or 'free', got {clock!r}")
+        self.clock = clock
+        self._config = WorkerConfig(clock=clock, cell_factory=cell_factory,
+                                    exit_note=None if exit_note is None else os.fspath(exit_note),
+                                    priority=priority, cpu=cpu)
+        self.command_timeout = command_timeout
+        self.start_timeout = start_timeout
+        self._proc = None
+        self._conn = None
+        self._reader: threading.Thread | None = None
+        self._send_lock = threading.Lock()
+        self._sub_lock = threading.Lock()
+        self._subscribers: tuple[Callable[[dict], None], ...] = ()
+        self._waiters: dict[int, list] = {}
+        self._next_id = 0
+        self._ready = threading.Event()
+        self._alive = False
+        self._state = PassState.IDLE.value
+        self._legal = legal_commands(PassState.IDLE)
+        self._fault: dict | None = None
+        self._run_id: str | None = None
+        self._stats: dict = {}
+        self.hello: dict = {}
+        self.last_result: dict | None = None
+        self.exitcode: int | None = None
+
+    # -- lifecycle ----------------------------------------------------------
+    def start(self) -> "LoopSupervisor":
+        """Spawn the worker; return once it reports IDLE."""
+        if self._proc is not None:
+            raise LoopError("the loop worker was already started")
+        ctx = multiprocessing.get_context("spawn")
+        parent_conn, child_conn = ctx.Pipe(duplex=True)
+        self._config.ppid = os.getpid()
+        self._proc = ctx.Process(target=worker_main, args=(child_conn, self._config), name="grindforce-loop")
+        self._proc.start()
+        child_conn.close()
+        self._conn = parent_conn
+        self._alive = True
+        self._reader = threading.Thread(target=self._read, name="loop-reader", daemon=True)
+        self._reader.start()
+        atexit.register(self.shutdown)
+        if not self._ready.wait(self.start_timeout):
+            self.shutdown()
+            raise LoopError(f"the loop worker did not report IDLE within {self.start_timeout:g} s")
+        if not self._alive:
+            raise LoopError(f"the loop worker exited at start (exit code {self.exitcode})")
+        return self
+
+    def shutdown(self, timeout: float = 5.0) -> None:
+        """Retract whatever is armed or running, then stop the worker (idempotent)."""
+        try:
+            atexit.unregister(self.shutdown)
+        except Exception:
+            pass
+        proc = self._proc
+        if proc is None:
+            return
+        if self._alive:
+            self._command("shutdown", timeout=timeout)
+        proc.join(timeout)
+        if proc.is_alive():  # SIGTERM: the worker retracts and exits
+            proc.terminate()
+            proc.join(2.0)
+        if proc.is_alive():
+            proc.kill()
+            proc.join(1.0)
+        self.exitcode = proc.exitcode
+        try:
+            self._conn.close()
+        except OSError:
+            pass
+        if self._reader is not None and self._reader is not threading.current_thread():
+            self._reader.join(2.0)
+        self._proc = None
+
+    def __enter__(self) -> "LoopSupervisor":
+        return self.start() if self._proc is None else self
+
+    def __exit__(self, *exc) -> None:
+        self.shutdown()
+
+    @property
+    def pid(self) -> int | None:
+        """The worker process's pid."""
+        return None if self._proc is None else self._proc.pid
+
+    @property
+    def alive(self) -> bool:
+        return self._alive
+
+    # -- what the worker reports ---------------------------------------------
+    @property
+    def state(self) -> str:
+        return self._state
+
+    @property
+    def legal_commands(self) -> list[str]:
+        return list(self._legal)
+
+    @property
+    def fault(self) -> dict | None:
+        return self._fault
+
+    @property
+    def run_id(self) -> str | None:
+        return self._run_id
+
+    @property
+    def stats(self) -> dict:
+        """The last tick statistics: lateness p50/p99/max/mean ms, overruns, missed ticks."""
+        return dict(self._stats)
+
+    def subscribe(self, callback: Callable[[dict], None]) -> Callable[[], None]:
+        """Call ``callback(event)`` for every event from now on; returns the unsubscribe function."""
+        with self._sub_lock:
+            self._subscribers = self._subscribers + (callback,)
+
+        def unsubscribe():
+            with self._sub_lock:
+                subs = list(self._subscribers)
+                if callback in subs:
+                    subs.remove(callback)
+                self._subscribers = tuple(subs)
+
+        return unsubscribe
+
+    # -- commands ------------------------------------------------------------
+    def arm(self, spec: RunSpec | dict, limits: SafetyLimits | dict | None = None,
+            run_id: str | None = None) -> CommandResult:
+        """Validate and arm a pass (the worker tares the sensor)."""
+        if isinstance(spec, RunSpec):
+            spec = spec.model_dump(mode="json")
+        if isinstance(limits, SafetyLimits):
+            limits = limits.model_dump()
+        return self._command("arm", spec=spec, limits=limits, run_id=run_id or uuid.uuid4().hex)
+
+    def start_pass(self) -> CommandResult:
+        return self._command("start")
+
+    def abort(self) -> CommandResult:
+        return self._command("abort")
+
+    def tare(self) -> CommandResult:
+        return self._command("tare")
+
+    def reset(self) -> CommandResult:
+        return self._command("reset")
+
+    def run_pass(self, spec: RunSpec | dict, limits: SafetyLimits | dict | None = None,
+                 timeout: float | None = None, run_id: str | None = None) -> dict:
+        """Arm, start and wait for one pass; the run record with ``samples``: one array per column.
+
+        Raises:
+            LoopError: the arm or start was refused, or the pass did not end within
+                ``timeout`` s (default: the pass's duration plus 30 s in real time; it is
+                then aborted).
+        """
+        spec = spec if isinstance(spec, RunSpec) else RunSpec.model_validate(spec)
+        run_id = run_id or uuid.uuid4().hex
+        rows: list = []
+        done = threading.Event()
+        result: dict = {}
+
+        def collect(event):
+            if event.get("run_id") != run_id and event.get("type") != "exit":
+                return
+            kind = event.get("type")
+            if kind == "samples":
+                rows.extend(event["rows"])
+            elif kind == "result":
+                result.update(event["record"])
+                done.set()
+            elif kind == "exit":
+                done.set()
+
+        if timeout is None:
+            timeout = 30.0 + spec.ticks * (units.SAMPLE_PERIOD if self.clock == "realtime" else 1e-3)
+        unsubscribe = self.subscribe(collect)
+        try:
+            res = self.arm(spec, limits, run_id)
+            if not res.ok:
+                raise LoopError(f"arm refused: {res.reason}", res)
+            res = self.start_pass()
+            if not res.ok:
+                raise LoopError(f"start refused: {res.reason}", res)
+            if not done.wait(timeout):
+                self.abort()
+                done.wait(5.0)
+                if not result:
+                    raise LoopError(f"the pass did not end within {timeout:g} s")
+            if not result:
+                raise LoopError(f"the loop worker exited during the pass (exit code {self.exitcode})")
+        finally:
+            unsubscribe()
+        record = dict(result)
+        record["samples"] = rows_to_arrays(rows, record.get("columns", COLUMNS))
+        return record
+
+    def _command(self, name: str, timeout: float | None = None, **payload) -> CommandResult:
+        if not self._alive:
+            return CommandResult(False, "the loop worker is not running", self._state)
+        waiter = [threading.Event(), None]
+        with self._send_lock:
+            self._next_id += 1
+            ident = self._next_id
+            self._waiters[ident] = waiter
+            try:
+                self._conn.send({"cmd": name, "id": ident, **payload})
+            except (OSError, ValueError) as exc:
+                self._waiters.pop(ident, None)
+                return CommandResult(False, f"the loop worker is not reachable: {exc}", self._state)
+        if not waiter[0].wait(self.command_timeout if timeout is None else timeout):
+            self._waiters.pop(ident, None)
+            return CommandResult(False, f"no reply from the loop worker to {name}", self._state)
+        if waiter[1] is None:
+            return CommandResult(False, "the loop worker exited", self._state)
+        return CommandResult(**waiter[1])
+
+    # -- the reader thread -----------------------------------------------------
+    def _read(self) -> None:
+        conn = self._conn
+        while True:
+            try:
+                event = conn.recv()
+            except (EOFError, OSError):
+                break
+            kind = event.get("type")
+            if kind == "reply":
+                waiter = self._waiters.pop(event.get("id"), None)
+                if waiter is not None:
+                    waiter[1] = event["result"]
+                    waiter[0].set()
+                continue
+            if kind == "state":
+                self._state, self._legal = event["state"], list(event["legal"])
+                self._fault, self._run_id = event.get("fault"), event.get("run_id")
+                self._ready.set()
+            elif kind == "stats":
+                self._stats = {k: v for k, v in event.items() if k != "type"}
+            elif kind == "result":
+                self.last_result = event["record"]
+                stats = {"run_id": event["run_id"], "live": False, **event["record"]["lateness"]}
+                self._stats = stats
+                self._dispatch({"type": "stats", **stats})
+            elif kind == "hello":
+                self.hello = event
+            self._dispatch(event)
+        self._alive = False
+        proc = self._proc
+        if proc is not None:
+            proc.join(1.0)
+            self.exitcode = proc.exitcode
+        for waiter in list(self._waiters.values()):
+            waiter[0].set()
+        self._waiters.clear()
+        self._ready.set()
+        self._dispatch({"type": "exit", "exitcode": self.exitcode})
+
+    def _dispatch(self, event: dict) -> None:
+        for callback in self._subscribers:
+            try:
+                callback(event)
+            except Exception:
+                pass
+
+
+def nan_to_none(x):
+    """NaN (and inf) -> None, recursively through lists, tuples and dicts (for JSON)."""
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: nan_to_none(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [nan_to_none(v) for v in x]
+    if hasattr(x, "tolist"):
+        return nan_to_none(x.tolist())
+    return x
+
+
+__all__ = ["LoopSupervisor", "LoopError", "nan_to_none"]

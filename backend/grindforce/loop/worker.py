@@ -1,0 +1,346 @@
+"""The loop worker process: a :class:`~grindforce.loop.runner.PassRunner` with its threads.
+
+Started by :class:`~grindforce.loop.supervisor.LoopSupervisor` in a process of its
+own (multiprocessing, spawn context), so that a busy server, its garbage collector
+or a slow client cannot delay a tick. Its threads:
+
+* **tick** (the main thread): waits for commands when idle and runs the pass,
+  polling the command queue once per tick. In real-time mode the process asks
+  for SCHED_FIFO (falling back to a negative nice value, then to nothing), a
+  1 ns timer slack and a short GIL switch interval; the collector is frozen and
+  disabled during a pass.
+* **commands**: reads the pipe. ``abort`` and ``shutdown`` also set the runner's
+  stop event at once, so they interrupt an approach in progress. End of file on
+  the pipe means the parent is gone.
+* **sender**: drains an unbounded deque the tick thread appends to, batching
+  sample rows (every ~100 ms: the tick thread wakes it every 4 ticks, right after
+  a send, so it runs while the tick thread sleeps) and sending events in order.
+  The tick never blocks on a slow consumer, and nothing is dropped: if the
+  parent reads slowly the deque grows.
+* **watchdog**: every 20 ms compares ``os.getppid()`` with the parent's pid (the
+  tick thread also checks it every tick). When the parent is lost the pass is
+  stopped (a trip with cause ``parent_lost``: the next send is the retract), the
+  retract runs its bound of ticks, an exit note is written and the process exits.
+  If the tick thread has not finished 0.45 s after the loss (a hung cell call), the
+  watchdog writes the note and ends the process with ``os._exit``.
+
+Wire protocol (pickled dicts over a duplex :func:`multiprocessing.Pipe`):
+in ``{"cmd": name, "id": n, ...}``; out the events of
+:class:`~grindforce.loop.supervisor.LoopSupervisor` plus ``{"type": "reply",
+"id": n, "result": {...}}``, ``{"type": "hello", ...}`` and ``{"type": "bye", ...}``.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import os
+import queue
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+from ..control import units
+from .clock import PERIOD_NS
+from .passes import ACTIVE, PassState
+from .runner import COLUMNS, PassRunner
+
+HARD_EXIT_S = 0.45
+"""After losing the parent, the watchdog ends the process this long after if the tick thread has not."""
+
+
+@dataclass
+class WorkerConfig:
+    """What the supervisor passes to the worker process (must pickle)."""
+
+    clock: str = "realtime"
+    cell_factory: Callable | None = None
+    exit_note: str | None = None
+    """A file the worker writes a JSON note to as it exits (why, state, retracted)."""
+    priority: int | None = 10
+    """SCHED_FIFO priority in real-time mode; None: leave the scheduler alone."""
+    cpu: int | None = None
+    """Pin the worker to this CPU; None: leave it to the scheduler."""
+    batch_s: float = 0.1
+    stats_s: float = 1.0
+    ppid: int = field(default_factory=os.getpid)
+
+
+def tune_process(priority: int | None, cpu: int | None) -> dict:
+    """Ask for real-time scheduling; every step falls back quietly. Returns what was applied."""
+    applied: dict = {"policy": "default"}
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+            applied["cpu"] = cpu
+        except (OSError, AttributeError, ValueError) as exc:
+            applied["cpu_error"] = str(exc)
+    if priority is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            applied["policy"] = f"SCHED_FIFO {priority}"
+        except (OSError, AttributeError) as exc:
+            applied["fifo_error"] = str(exc)
+            try:
+                os.setpriority(os.PRIO_PROCESS, 0, -10)
+                applied["policy"] = "nice -10"
+            except (OSError, AttributeError) as exc2:
+                applied["nice_error"] = str(exc2)
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            PR_SET_TIMERSLACK = 29
+            if libc.prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0:
+                applied["timerslack_ns"] = 1
+        except (OSError, AttributeError):
+            pass
+    sys.setswitchinterval(0.0005)
+    return applied
+
+
+class Worker:
+    def __init__(self, conn, config: WorkerConfig):
+        self.conn = conn
+        self.config = config
+        self.out: collections.deque = collections.deque()
+        self.wake = threading.Event()
+        self.cmds: queue.SimpleQueue = queue.SimpleQueue()
+        self.exiting = threading.Event()
+        self.parent_lost = threading.Event()
+        self.lost_at: float | None = None
+        self.exit_reason: str | None = None
+        self.finished = threading.Event()
+        self.sched: dict = {}
+        realtime = config.clock == "realtime"
+        self._batch_ticks = max(1, round(config.batch_s / units.SAMPLE_PERIOD)) if realtime else 0
+        self._rows_since_wake = 0
+        self._note_lock = threading.Lock()
+        self._note_written = False
+        self.runner = PassRunner(clock=config.clock, cell_factory=config.cell_factory,
+                                 emit=self.emit, on_sample=self.on_sample)
+
+    # -- outgoing -----------------------------------------------------------
+    def emit(self, event: dict) -> None:
+        self.out.append(event)
+        self.wake.set()
+
+    def on_sample(self, row: tuple) -> None:
+        self.out.append(row)
+        if self._batch_ticks:
+            self._rows_since_wake += 1
+            if self._rows_since_wake >= self._batch_ticks:
+                self._rows_since_wake = 0
+                self.wake.set()
+
+    def _send(self, obj) -> bool:
+        if self.parent_lost.is_set():
+            return False
+        try:
+            self.conn.send(obj)
+            return True
+        except (OSError, EOFError, ValueError):
+            self.lose_parent("the pipe to the parent broke")
+            return False
+
+    def flush(self, run_id_box: list) -> None:
+        rows: list = []
+        out = self.out
+        while out:
+            item = out.popleft()
+            if isinstance(item, tuple):
+                rows.append(item)
+                continue
+            if rows:
+                self._send({"type": "samples", "run_id": run_id_box[0], "columns": list(COLUMNS), "rows": rows})
+                rows = []
+            if item.get("run_id") is not None:
+                run_id_box[0] = item["run_id"]
+            self._send(item)
+        if rows:
+            self._send({"type": "samples", "run_id": run_id_box[0], "columns": list(COLUMNS), "rows": rows})
+
+    def sender(self) -> None:
+        run_id_box = [None]
+        next_stats = time.monotonic() + self.config.stats_s
+        while True:
+            self.wake.wait(self.config.batch_s)
+            self.wake.clear()
+            self.flush(run_id_box)
+            now = time.monotonic()
+            if now >= next_stats:
+                next_stats = now + self.config.stats_s
+                if self.runner.machine.state in ACTIVE:
+                    self.emit(self.live_stats())
+            if self.finished.is_set() and not self.out:
+                return
+
+    def live_stats(self) -> dict:
+        r = self.runner
+        stats = {"type": "stats", "run_id": r.run_id, "live": True, **r.histogram.summary()}
+        stats["overruns"] = r.safety.overruns if r.safety is not None else 0
+        stats["missed"] = int(getattr(r.clock, "missed", 0) or 0)
+        stats["sched"] = self.sched.get("policy")
+        return stats
+
+    # -- incoming -----------------------------------------------------------
+    def commands(self) -> None:
+        while True:
+            try:
+                msg = self.conn.recv()
+            except (EOFError, OSError):
+                self.lose_parent("the pipe from the parent closed")
+                return
+            except Exception:  # an unpicklable message: ignore it, keep listening
+                continue
+            name = msg.get("cmd")
+            if name in ("abort", "shutdown") and self.runner.machine.state in ACTIVE:
+                self.runner.request_stop(name)
+                msg["stopped"] = True
+            if name == "shutdown":
+                self.exiting.set()
+            self.cmds.put(msg)
+
+    def dispatch(self, msg: dict) -> None:
+        r = self.runner
+        name, ident = msg.get("cmd"), msg.get("id")
+        run_after = False
+        if name == "arm":
+            res = r.arm(msg.get("spec"), msg.get("limits"), msg.get("run_id"))
+        elif name == "start":
+            res = r.begin()
+            run_after = res.ok
+        elif name == "tare":
+            res = r.tare()
+        elif name == "reset":
+            res = r.reset()
+        elif name == "abort":
+            if msg.get("stopped") and r.machine.state == PassState.ABORTED:  # this abort ended the pass
+                res = r.machine.result(True, "aborted")
+            else:
+                res = r.abort()
+        elif name == "shutdown":
+            self.exiting.set()
+            if r.machine.state in ACTIVE:
+                r.request_stop("shutdown")
+                res = r.machine.result(True, "shutting down: retracting first")
+            else:
+                res = r.machine.result(True, "shutting down")
+        else:
+            res = r.machine.result(False, f"unknown command {name!r}")
+        self.emit({"type": "reply", "id": ident, "result": res.to_dict()})
+        if run_after:
+            r.run(poll=self.poll)
+
+    def poll(self) -> None:
+        """Once per tick: the parent still there? commands waiting?"""
+        if os.getppid() != self.config.ppid:
+            self.lose_parent("the parent's pid changed")
+        cmds = self.cmds
+        while not cmds.empty():
+            try:
+                self.dispatch(cmds.get_nowait())
+            except queue.Empty:
+                break
+
+    # -- the parent ---------------------------------------------------------
+    def lose_parent(self, why: str) -> None:
+        if self.parent_lost.is_set():
+            return
+        self.lost_at = time.monotonic()
+        self.exit_reason = f"parent_lost: {why}"
+        self.parent_lost.set()
+        self.exiting.set()
+        self.runner.request_stop("parent_lost")
+
+    def watchdog(self) -> None:
+        while not self.finished.wait(0.02):
+            if os.getppid() != self.config.ppid:
+                self.lose_parent("the parent's pid changed")
+            if self.lost_at is not None and time.monotonic() - self.lost_at > HARD_EXIT_S:
+                self.write_note(forced=True)
+                os._exit(70)
+
+    def on_sigterm(self, signum, frame) -> None:
+        self.exit_reason = self.exit_reason or "terminated: SIGTERM"
+        self.exiting.set()
+        self.runner.request_stop("terminated")
+
+    def write_note(self, forced: bool = False) -> None:
+        path = self.config.exit_note
+        with self._note_lock:
+            if self._note_written or not path:
+                return
+            self._note_written = True
+            r = self.runner
+            note = {
+                "pid": os.getpid(),
+                "reason": self.exit_reason or "shutdown",
+                "state": r.state,
+                "fault": r.machine.fault,
+                "retracted": bool(r.retracted),
+                "in_contact": r.in_contact,
+                "forced": forced,
+                "exit_after_loss_s": None if self.lost_at is None else time.monotonic() - self.lost_at,
+                "last_record": None if r.record is None else {k: r.record[k] for k in ("run_id", "state", "retract")},
+            }
+            tmp = f"{path}.{os.getpid()}.tmp"
+            with open(tmp, "w") as fh:
+                json.dump(note, fh)
+            os.replace(tmp, path)
+
+    # -- main ---------------------------------------------------------------
+    def run(self) -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle (it aborts us)
+        signal.signal(signal.SIGTERM, self.on_sigterm)
+        if self.config.clock == "realtime":
+            self.sched = tune_process(self.config.priority, self.config.cpu)
+        threads = [threading.Thread(target=t, name=n, daemon=True)
+                   for t, n in ((self.sender, "loop-sender"), (self.commands, "loop-commands"),
+                                (self.watchdog, "loop-watchdog"))]
+        for t in threads:
+            t.start()
+        if os.getppid() != self.config.ppid:
+            self.lose_parent("the parent exited before the worker started")
+        self.emit({"type": "hello", "pid": os.getpid(), "clock": self.config.clock, "sched": self.sched,
+                   "period_ns": PERIOD_NS, "columns": list(COLUMNS)})
+        self.runner.announce()  # the first state event: IDLE
+        try:
+            while not self.exiting.is_set():
+                try:
+                    msg = self.cmds.get(timeout=0.02)
+                except queue.Empty:
+                    continue
+                self.dispatch(msg)
+            while True:  # answer what is still queued (the shutdown's reply among them); run nothing
+                try:
+                    msg = self.cmds.get_nowait()
+                except queue.Empty:
+                    break
+                ok = msg.get("cmd") == "shutdown"
+                res = self.runner.machine.result(ok, "shutting down" if ok else "the worker is shutting down")
+                self.emit({"type": "reply", "id": msg.get("id"), "result": res.to_dict()})
+        finally:
+            self.runner.shutdown(self.runner.stop_reason or "shutdown")
+            self.exit_reason = self.exit_reason or "shutdown"
+            self.write_note()
+            self.emit({"type": "bye", "reason": self.exit_reason, "state": self.runner.state,
+                       "retracted": self.runner.retracted})
+            self.finished.set()
+            self.wake.set()
+            threads[0].join(timeout=2.0)
+            try:
+                self.conn.close()
+            except OSError:
+                pass
+
+
+def worker_main(conn, config: WorkerConfig) -> None:
+    """Entry point of the worker process."""
+    Worker(conn, config).run()
+
+
+__all__ = ["Worker", "WorkerConfig", "worker_main", "tune_process", "HARD_EXIT_S"]
