@@ -455,8 +455,13 @@ class PassRunner:
         if len(fc) > spec.delay:
             a = rows_to_arrays(fc)
             step = spec.to_product().profile if isinstance(spec.profile, Step) else None
-            metrics = {k: _finite_or_none(v) for k, v in tracking_metrics(a["t"], a["r"], a["y"], spec.delay,
-                                                                            step).items()}
+            if step is not None and step.step_tick() >= len(fc):
+                step = None  # the pass ended before the step
+            try:
+                metrics = {k: _finite_or_none(v)
+                           for k, v in tracking_metrics(a["t"], a["r"], a["y"], spec.delay, step).items()}
+            except (ValueError, ArithmeticError) as exc:  # a record is written whatever the samples were
+                metrics = {"error": f"{type(exc).__name__}: {exc}"}
         lateness = lateness_summary([row[11] for row in rows], limits.overrun_ms)
         lateness = {k: _finite_or_none(v) for k, v in lateness.items()}
         lateness["missed"] = int(getattr(self.clock, "missed", 0) or 0) if self.clock is not None else 0
