@@ -26,9 +26,11 @@ Events (dicts) passed to subscribers, in the worker's order:
 * ``{"type": "hello", ...}`` (worker pid, scheduling), ``{"type": "bye", ...}`` and
   ``{"type": "exit", "exitcode"}`` when the worker process has gone.
 
-Callbacks run in the supervisor's reader thread, one after another: a callback
-that blocks delays the events after it (never the loop: the worker buffers) and
-should hand off to a queue. A callback's exception is caught and ignored.
+Callbacks run in the supervisor's dispatcher thread, one after another, in the
+worker's order: a callback that blocks delays the events after it (never the
+loop, which buffers, nor command replies and ``state``, which the reader thread
+handles) and should hand off to a queue. A callback's exception is caught and
+ignored.
 
 Command replies carry the state at the time of the reply: after ``abort()`` of a
 running pass the state is still FORCE_CONTROL (or APPROACH); DEPART and ABORTED
@@ -41,6 +43,7 @@ import atexit
 import math
 import multiprocessing
 import os
+import queue
 import threading
 import time
 import uuid
@@ -91,6 +94,8 @@ class LoopSupervisor:
         self._proc = None
         self._conn = None
         self._reader: threading.Thread | None = None
+        self._dispatcher: threading.Thread | None = None
+        self._outbox: queue.SimpleQueue = queue.SimpleQueue()
         self._send_lock = threading.Lock()
         self._sub_lock = threading.Lock()
         self._subscribers: tuple[Callable[[dict], None], ...] = ()
@@ -121,7 +126,9 @@ class LoopSupervisor:
         self._conn = parent_conn
         self._alive = True
         self._reader = threading.Thread(target=self._read, name="loop-reader", daemon=True)
+        self._dispatcher = threading.Thread(target=self._deliver, name="loop-dispatcher", daemon=True)
         self._reader.start()
+        self._dispatcher.start()
         atexit.register(self.shutdown)
         if not self._ready.wait(self.start_timeout):
             self.shutdown()
@@ -153,8 +160,9 @@ class LoopSupervisor:
             self._conn.close()
         except OSError:
             pass
-        if self._reader is not None and self._reader is not threading.current_thread():
-            self._reader.join(2.0)
+        for t in (self._reader, self._dispatcher):
+            if t is not None and t is not threading.current_thread():
+                t.join(2.0)
         self._proc = None
 
     def __enter__(self) -> "LoopSupervisor":
@@ -341,11 +349,18 @@ class LoopSupervisor:
         self._dispatch({"type": "exit", "exitcode": self.exitcode})
 
     def _dispatch(self, event: dict) -> None:
-        for callback in self._subscribers:
-            try:
-                callback(event)
-            except Exception:
-                pass
+        self._outbox.put(event)
+
+    def _deliver(self) -> None:
+        while True:
+            event = self._outbox.get()
+            for callback in self._subscribers:
+                try:
+                    callback(event)
+                except Exception:
+                    pass
+            if event.get("type") == "exit":
+                return
 
 
 def nan_to_none(x):
