@@ -76,19 +76,20 @@ class LoopSupervisor:
             whether the tool was retracted).
         priority: SCHED_FIFO priority of the worker in real-time mode (None: none).
         cpu: Pin the worker to this CPU (None: no pinning).
+        pm_qos: In real-time mode, hold /dev/cpu_dma_latency at 0 while the worker runs.
         command_timeout: s to wait for a command's reply.
         start_timeout: s to wait for the worker to come up.
     """
 
     def __init__(self, clock: str = "realtime", cell_factory: Callable | None = None, *,
                  exit_note: str | os.PathLike | None = None, priority: int | None = 10, cpu: int | None = None,
-                 command_timeout: float = 30.0, start_timeout: float = 60.0):
+                 pm_qos: bool = True, command_timeout: float = 30.0, start_timeout: float = 60.0):
         if clock not in ("realtime", "free"):
             raise ValueError(f"clock must be 'realtime' or 'free', got {clock!r}")
         self.clock = clock
         self._config = WorkerConfig(clock=clock, cell_factory=cell_factory,
                                     exit_note=None if exit_note is None else os.fspath(exit_note),
-                                    priority=priority, cpu=cpu)
+                                    priority=priority, cpu=cpu, pm_qos=pm_qos)
         self.command_timeout = command_timeout
         self.start_timeout = start_timeout
         self._proc = None

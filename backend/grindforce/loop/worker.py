@@ -7,8 +7,9 @@ or a slow client cannot delay a tick. Its threads:
 * **tick** (the main thread): waits for commands when idle and runs the pass,
   polling the command queue once per tick. In real-time mode the process asks
   for SCHED_FIFO (falling back to a negative nice value, then to nothing), a
-  1 ns timer slack and a short GIL switch interval; the collector is frozen and
-  disabled during a pass.
+  1 ns timer slack, a CPU latency request of 0 us (/dev/cpu_dma_latency: idle
+  CPUs poll rather than halt) and a short GIL switch interval; the collector is
+  frozen and disabled during a pass.
 * **commands**: reads the pipe. ``abort`` and ``shutdown`` also set the runner's
   stop event at once, so they interrupt an approach in progress. End of file on
   the pipe means the parent is gone.
@@ -37,6 +38,7 @@ import json
 import os
 import queue
 import signal
+import struct
 import sys
 import threading
 import time
@@ -64,14 +66,29 @@ class WorkerConfig:
     """SCHED_FIFO priority in real-time mode; None: leave the scheduler alone."""
     cpu: int | None = None
     """Pin the worker to this CPU; None: leave it to the scheduler."""
+    pm_qos: bool = True
+    """In real-time mode hold /dev/cpu_dma_latency at 0 us while the worker runs, so idle
+    CPUs poll instead of halting: on a VM, waking a halted vCPU can take several ms."""
     batch_s: float = 0.1
     stats_s: float = 1.0
     ppid: int = field(default_factory=os.getpid)
 
 
-def tune_process(priority: int | None, cpu: int | None) -> dict:
-    """Ask for real-time scheduling; every step falls back quietly. Returns what was applied."""
+def tune_process(priority: int | None, cpu: int | None, pm_qos: bool = False) -> dict:
+    """Ask for real-time scheduling; every step falls back quietly. Returns what was applied.
+
+    With ``pm_qos`` the returned dict holds ``"pm_qos_fd"``, an open file descriptor that
+    keeps the CPU latency request alive until it is closed (or the process exits).
+    """
     applied: dict = {"policy": "default"}
+    if pm_qos:
+        try:
+            fd = os.open("/dev/cpu_dma_latency", os.O_WRONLY)
+            os.write(fd, struct.pack("i", 0))
+            applied["pm_qos_fd"] = fd
+            applied["cpu_dma_latency_us"] = 0
+        except OSError as exc:
+            applied["pm_qos_error"] = str(exc)
     if cpu is not None:
         try:
             os.sched_setaffinity(0, {cpu})
@@ -166,8 +183,11 @@ class Worker:
     def sender(self) -> None:
         run_id_box = [None]
         next_stats = time.monotonic() + self.config.stats_s
+        # In real time the tick thread wakes the sender every few ticks, right after a send,
+        # so that it runs while the tick thread sleeps; its own timer must not fire first.
+        timeout = 5 * self.config.batch_s if self._batch_ticks else self.config.batch_s
         while True:
-            self.wake.wait(self.config.batch_s)
+            self.wake.wait(timeout)
             self.wake.clear()
             self.flush(run_id_box)
             now = time.monotonic()
@@ -297,7 +317,8 @@ class Worker:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle (it aborts us)
         signal.signal(signal.SIGTERM, self.on_sigterm)
         if self.config.clock == "realtime":
-            self.sched = tune_process(self.config.priority, self.config.cpu)
+            self.sched = tune_process(self.config.priority, self.config.cpu, self.config.pm_qos)
+            self._pm_qos_fd = self.sched.pop("pm_qos_fd", None)
         threads = [threading.Thread(target=t, name=n, daemon=True)
                    for t, n in ((self.sender, "loop-sender"), (self.commands, "loop-commands"),
                                 (self.watchdog, "loop-watchdog"))]

@@ -1,0 +1,126 @@
+"""Tick lateness of the real-time loop worker: p50, p99, max and overruns (printed, never asserted).
+
+Runs one real-time pass of ``--duration`` seconds through :class:`grindforce.loop.LoopSupervisor`
+(the worker process, its deadline clock, the simulated cell, the nonlinear law and
+the safety supervisor: the product's real loop) and reports every tick's lateness
+(how long after its 28 ms deadline the tick started). As a baseline, the same
+statistics of a naive loop in this process (``time.sleep`` to the next deadline,
+no spin, default scheduling) over the same grid are printed first, and the
+worker's figures as ratios to it.
+
+``--burn N`` runs N CPU-burning processes (``while True: pass``) beside both.
+
+Targets on a 2-core machine: p99 <= 0.5 ms, max <= 2 ms, no overrun (a tick
+later than SafetyLimits.overrun_ms, 14 ms).
+
+Usage::
+
+    PYTHONPATH=backend python bench/loop_jitter.py --duration 30
+    PYTHONPATH=backend python bench/loop_jitter.py --duration 30 --burn
+    PYTHONPATH=backend python bench/loop_jitter.py --duration 30 --burn --priority none
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import os
+import time
+
+import numpy as np
+
+from grindforce.control import units
+from grindforce.control.spec import RunSpec
+from grindforce.loop import LoopSupervisor, SafetyLimits
+
+TARGET_P99_MS = 0.5
+TARGET_MAX_MS = 2.0
+
+
+def burn() -> None:
+    while True:
+        pass
+
+
+def summary(lateness_ms: np.ndarray, overrun_ms: float) -> dict:
+    a = np.asarray(lateness_ms, dtype=float)
+    p50, p99 = np.percentile(a, [50, 99])
+    return {"ticks": a.size, "p50": p50, "p99": p99, "max": a.max(), "over_0.5": int(np.sum(a > 0.5)),
+            "over_2": int(np.sum(a > 2.0)), "overruns": int(np.sum(a > overrun_ms))}
+
+
+def naive_baseline(seconds: float) -> np.ndarray:
+    """Lateness, ms, of a plain sleep-to-the-deadline loop in this process."""
+    period = int(units.SAMPLE_PERIOD * 1e9)
+    n = max(1, int(seconds / units.SAMPLE_PERIOD))
+    late = np.empty(n)
+    deadline = time.perf_counter_ns() + period
+    for k in range(n):
+        remaining = deadline - time.perf_counter_ns()
+        if remaining > 0:
+            time.sleep(remaining * 1e-9)
+        late[k] = (time.perf_counter_ns() - deadline) * 1e-6
+        deadline += period
+    return late
+
+
+def line(name: str, s: dict, base: dict | None = None) -> str:
+    out = (f"{name:<28} ticks {s['ticks']:6d}  p50 {s['p50']:7.3f} ms  p99 {s['p99']:7.3f} ms  "
+           f"max {s['max']:7.3f} ms  >0.5ms {s['over_0.5']:5d}  >2ms {s['over_2']:4d}  overruns {s['overruns']}")
+    if base is not None:
+        out += (f"\n{'':<28} vs baseline: p50 x{s['p50'] / base['p50']:.3g}  p99 x{s['p99'] / base['p99']:.3g}  "
+                f"max x{s['max'] / base['max']:.3g}")
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--duration", type=float, default=60.0, help="s of real-time loop (default 60)")
+    ap.add_argument("--burn", type=int, nargs="?", const=1, default=0, metavar="N",
+                    help="run N CPU-burning processes beside the loop (default 1 with the flag)")
+    ap.add_argument("--baseline", type=float, default=5.0, help="s of the naive baseline loop (0: skip)")
+    ap.add_argument("--priority", default="10", help="SCHED_FIFO priority of the worker, or 'none'")
+    ap.add_argument("--cpu", type=int, default=None, help="pin the worker to this CPU")
+    ap.add_argument("--no-pm-qos", action="store_true", help="do not hold /dev/cpu_dma_latency at 0")
+    args = ap.parse_args()
+    priority = None if args.priority == "none" else int(args.priority)
+    limits = SafetyLimits()
+    ticks = int(args.duration / units.SAMPLE_PERIOD)
+    spec = RunSpec.model_validate({
+        "name": "jitter benchmark",
+        "plant": {"noise_std": 0.2, "seed": 1},
+        "law": {"kind": "nonlinear", "gain": 0.14},
+        "profile": {"kind": "constant", "value": 10.0, "ticks": ticks},
+        "disturbance": {"kind": "ramp", "grade": -5, "end": 50.0},
+    })
+    print(f"cpus {os.cpu_count()}, load average {os.getloadavg()[0]:.2f} (the machine is shared: other "
+          f"processes may run), burners {args.burn}, worker priority {args.priority}, cpu {args.cpu}, "
+          f"pm_qos {not args.no_pm_qos}")
+    ctx = multiprocessing.get_context("spawn")
+    burners = [ctx.Process(target=burn, daemon=True) for _ in range(args.burn)]
+    for p in burners:
+        p.start()
+    try:
+        time.sleep(0.5 if burners else 0.0)
+        base = None
+        if args.baseline > 0:
+            base = summary(naive_baseline(args.baseline), limits.overrun_ms)
+            print(line("naive sleep loop (baseline)", base))
+        with LoopSupervisor(clock="realtime", priority=priority, cpu=args.cpu,
+                            pm_qos=not args.no_pm_qos) as sup:
+            sched = sup.hello.get("sched")
+            record = sup.run_pass(spec, limits, timeout=args.duration + 60.0)
+        lat = record["samples"]["lateness_ms"]
+        s = summary(lat, limits.overrun_ms)
+        print(line("loop worker", s, base))
+        print(f"worker scheduling: {sched}; pass {record['state']}, missed ticks {record['lateness']['missed']}")
+        ok = s["p99"] <= TARGET_P99_MS and s["max"] <= TARGET_MAX_MS and s["overruns"] == 0
+        print(f"targets p99 <= {TARGET_P99_MS} ms, max <= {TARGET_MAX_MS} ms, no overrun: {'met' if ok else 'NOT met'}")
+    finally:
+        for p in burners:
+            p.terminate()
+            p.join(2.0)
+
+
+if __name__ == "__main__":
+    main()
