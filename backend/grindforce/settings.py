@@ -32,6 +32,7 @@ from pydantic_settings import (
 )
 
 from .control.spec import DEFAULT_FORCE_CAP
+from .loop.safety import SafetyLimits  # noqa: E402  (one class: the worker checks what the server stores)
 
 CellBackend = Literal["simulated", "valii", "kuka_rsi"]
 
@@ -52,32 +53,6 @@ class CellSettings(BaseModel):
         description="backend options: for the simulator a PlantSpec (see grindforce.control.spec); "
         "for hardware the port or address, baud rate, timeouts",
     )
-
-
-class SafetyLimits(BaseModel):
-    """Defaults of the safety supervisor (checked in the worker before every send); engineers may change them.
-
-    The same fields, defaults and checks as ``grindforce.loop.safety.SafetyLimits`` (the
-    worker's); once both live in one tree this class should simply be that one.
-    """
-
-    model_config = ConfigDict(extra="forbid")
-    force_cap: float = Field(DEFAULT_FORCE_CAP, gt=0, le=1e4, description="N: |measured force| above it trips; "
-                             "no profile above it is accepted")
-    max_step: float = Field(10.0, gt=0, le=1e3, description="mm per tick: |u_k - u_(k-1)| above it trips")
-    min_correction: float = Field(-60.0, ge=-1e3, le=1e3, description="mm: u below it trips (away from the work)")
-    max_correction: float = Field(60.0, ge=-1e3, le=1e3, description="mm: u above it trips (into the work)")
-    stale_ticks: int = Field(3, ge=1, le=1000, description="ticks in a row without a fresh sample that trip")
-    overrun_ms: float = Field(14.0, gt=0, le=1e4, description="ms: a tick later than this is an overrun")
-    max_consecutive_overruns: int = Field(3, ge=1, le=1000, description="overruns in a row that trip")
-
-    @model_validator(mode="after")
-    def _window(self):
-        if not self.min_correction < self.max_correction:
-            raise ValueError(
-                f"min_correction ({self.min_correction} mm) must be below max_correction ({self.max_correction} mm)"
-            )
-        return self
 
 
 class AuthSettings(BaseModel):
@@ -107,6 +82,8 @@ class Settings(BaseSettings):
     migrate_on_start: bool = Field(True, description="apply pending migrations at startup (else refuse to start)")
     log_level: Literal["critical", "error", "warning", "info", "debug"] = "info"
     trace_flush_s: float = Field(0.5, gt=0, le=1.0, description="s: samples reach the database at most this late")
+    viz_enabled: bool = Field(True, description="serve the viser 3D view (on 127.0.0.1, proxied at /viz/)")
+    viz_port: int = Field(0, ge=0, le=65535, description="viser's port on 127.0.0.1 (0: any free port)")
     frontend_dir: Path | None = Field(None, description="the console's static files (default: the repo's frontend/)")
     cell: CellSettings = Field(default_factory=CellSettings)
     limits: SafetyLimits = Field(default_factory=SafetyLimits)

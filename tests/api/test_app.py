@@ -89,27 +89,24 @@ def test_stored_limits_outlive_a_restart_and_set_the_force_cap(tmp_path):
         assert r.status_code == 422 and "force cap of 20 N" in r.json()["detail"][0]["msg"]
 
 
-class RecordingSupervisor:
-    """Stands in for grindforce.loop.supervisor.LoopSupervisor (not in this branch): records the lifespan's calls."""
-
-    def __init__(self):
-        self.calls = []
-
-    def start(self):
-        self.calls.append("start")
-
-    def shutdown(self):
-        self.calls.append("shutdown")
-
-
 def test_the_supervisor_starts_with_the_app_and_stops_before_the_trace_writer(tmp_path):
-    sup = RecordingSupervisor()
-    app = create_app(make_settings(tmp_path), supervisor_factory=lambda settings: sup)
+    """The real loop worker: up (IDLE) while the app serves, gone after shutdown, before the writer stops."""
+    import os
+
+    app = create_app(make_settings(tmp_path, cell={"enabled": True}))
     with TestClient(app) as client:
-        assert sup.calls == ["start"] and app.state.supervisor is sup
+        sup = app.state.supervisor
+        assert sup is not None and sup.alive and sup.state == "IDLE"
+        pid = sup.pid
         assert client.get("/api/health").json()["loop"] == "running"
         writer = app.state.trace_writer
-    assert sup.calls == ["start", "shutdown"]
+    assert not sup.alive
+    try:
+        os.kill(pid, 0)
+        gone = False
+    except ProcessLookupError:
+        gone = True
+    assert gone, "the worker process outlived the app"
     assert not writer._thread.is_alive()
 
 

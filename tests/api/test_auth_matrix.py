@@ -50,7 +50,25 @@ ENDPOINTS = [
     ("POST", "/api/tokens", {"user_id": "{user}", "label": "t{i}"}, "admin"),
     ("DELETE", "/api/tokens/{spare_token}", None, "admin"),
     ("GET", "/api/audit", None, "engineer"),
+    # the cell: a real loop worker runs behind this app; a pass started by one role makes the next
+    # roles' starts a 409 (the cell is busy) until it has ended
+    ("GET", "/api/cell", None, "viewer"),
+    ("GET", "/api/cell/stats", None, "viewer"),
+    ("GET", "/api/cell/limits", None, "viewer"),
+    ("GET", "/api/cell/limits/schema", None, "viewer"),
+    ("PUT", "/api/cell/limits", {"force_cap": 45.0}, "engineer"),
+    ("POST", "/api/cell/tare", None, "operator", (200, 409)),
+    ("POST", "/api/cell/reset", None, "operator", (200, 409)),
+    ("POST", "/api/runs", {"profile_id": "{profile}", "controller_config_id": "{config}",
+                           "compliance_model_id": "{model}"}, "operator", (201, 409)),
+    ("POST", "/api/runs/abort", None, "operator", (200, 409)),
+    ("POST", "/api/viz/replay", {"run_id": "{run}", "t": 0.0}, "viewer", (503,)),  # no 3D view in this app
+    ("GET", "/api/sysid/experiments", None, "viewer"),
+    ("POST", "/api/sysid/experiments", {"kind": "compliance"}, "engineer"),
+    ("GET", "/api/sysid/experiments/{experiment}", None, "viewer"),
+    ("POST", "/api/sysid/experiments/{experiment}/save-compliance", {"name": "fit{i}"}, "engineer"),
 ]
+ENDPOINTS = [e if len(e) == 5 else (*e, (200, 201, 204)) for e in ENDPOINTS]
 
 
 def test_every_route_is_in_the_matrix(console):
@@ -59,7 +77,7 @@ def test_every_route_is_in_the_matrix(console):
 
     documented = {(m.upper(), shape(p)) for p, ops in console.app.openapi()["paths"].items()
                   if p != "/api/health" for m in ops}
-    assert documented == {(m, shape(p.split("?")[0])) for m, p, _, _ in ENDPOINTS}
+    assert documented == {(m, shape(p.split("?")[0])) for m, p, *_ in ENDPOINTS}
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +85,7 @@ def shared(tmp_path_factory, migrated_db):
     """One app for the whole matrix (each case counts its own audit events)."""
     tmp = tmp_path_factory.mktemp("matrix")
     shutil.copy(migrated_db, tmp / "gf.db")
-    c = start_console(create_app(make_settings(tmp)))
+    c = start_console(create_app(make_settings(tmp, cell={"enabled": True})))
     c.ids = _ids(c)
     yield c
     c.client.__exit__(None, None, None)
@@ -94,6 +112,7 @@ def _ids(console) -> dict:
         "model": made("/api/compliance-models", {"name": "m", "a": 0.3, "b": 0.5}),
         "config": made("/api/controller-configs", {"name": "c", "law": {"kind": "pi"}}),
         "user": made("/api/users", {"name": "target", "role": "viewer"}),
+        "experiment": made("/api/sysid/experiments", {"kind": "compliance"}),
     }
 
 
@@ -109,8 +128,8 @@ def _fill(value, ids, i):
     return value
 
 
-@pytest.mark.parametrize("method,path,body,lowest", ENDPOINTS, ids=[f"{m} {p}" for m, p, _, _ in ENDPOINTS])
-def test_roles_against_endpoint(shared, method, path, body, lowest):
+@pytest.mark.parametrize("method,path,body,lowest,ok", ENDPOINTS, ids=[f"{m} {p}" for m, p, *_ in ENDPOINTS])
+def test_roles_against_endpoint(shared, method, path, body, lowest, ok):
     console, ids = shared, dict(shared.ids)
     before = len(_refusals(console))
     refused = 0
@@ -138,7 +157,7 @@ def test_roles_against_endpoint(shared, method, path, body, lowest):
             assert f"needs the {lowest} role" in r.json()["detail"]
             refused += 1
         else:
-            assert r.status_code in (200, 201, 204), (role, r.text)
+            assert r.status_code in ok, (role, r.text)
     events = _refusals(console)[: len(_refusals(console)) - before]
     assert len(events) == refused
     assert {e["status_code"] for e in events} == ({401, 403} if lowest != "viewer" else {401})

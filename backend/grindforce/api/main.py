@@ -35,7 +35,9 @@ from ..store.db import make_engine, make_sessionmaker
 from ..store.models import Role
 from ..store.traces import TraceWriter
 from . import errors
+from .live import EventRouter, LiveHub, RunRecorder
 from .routes import routers
+from .vizproxy import make_viz_router
 from .routes.health import __version__
 
 log = logging.getLogger("grindforce.server")
@@ -85,8 +87,30 @@ def create_app(settings: Settings | None = None, *, supervisor_factory: Supervis
     errors.install(app)
     for router in routers:
         app.include_router(router)
+    app.include_router(make_viz_router(lambda: getattr(app.state, "scene", None) and app.state.scene.port,
+                                       _viz_authenticator(app)))
+    _mount_vendor(app)
     _mount_frontend(app, settings)  # last: it serves every path no route above took
     return app
+
+
+def _viz_authenticator(app: FastAPI):
+    async def authenticate(secret: str | None) -> bool:
+        def check() -> bool:
+            with app.state.sessions() as session:
+                token = crud.authenticate(session, secret=secret or "", touch=False)
+                return token is not None and token.user.role.allows(Role.viewer)
+
+        return await run_in_threadpool(check)
+
+    return authenticate
+
+
+def _mount_vendor(app: FastAPI) -> None:
+    """uPlot from npm (``make`` installs frontend/node_modules), served at /vendor/uplot."""
+    dist = REPO_FRONTEND / "node_modules" / "uplot" / "dist"
+    if dist.is_dir():
+        app.mount("/vendor/uplot", StaticFiles(directory=dist), name="uplot")
 
 
 def _mount_frontend(app: FastAPI, settings: Settings) -> None:
@@ -149,6 +173,19 @@ def _announce(settings: Settings, secret: str) -> None:
     )
 
 
+def _start_scene(settings: Settings):
+    """The viser 3D view on 127.0.0.1 (None when disabled or viser is missing)."""
+    if not settings.viz_enabled:
+        return None
+    try:
+        from ..viz.scene import ToolScene
+
+        return ToolScene(port=settings.viz_port)
+    except Exception:  # the console works without its 3D view
+        log.exception("the 3D view could not start")
+        return None
+
+
 def store_limits(app: FastAPI, limits: SafetyLimits) -> None:
     """Make ``limits`` the ones in force and keep them across restarts (the caller audits the change)."""
     with app.state.sessions() as session:
@@ -164,11 +201,19 @@ async def _lifespan(app: FastAPI):
     app.state.sessions = make_sessionmaker(app.state.engine)
     app.state.supervisor = None
     app.state.trace_writer = None
+    app.state.hub = None
+    app.state.scene = None
     try:
         await run_in_threadpool(_open_database, app)
         app.state.trace_writer = TraceWriter(app.state.sessions, settings.trace_flush_s)
+        app.state.hub = LiveHub()
+        await app.state.hub.start()
+        app.state.scene = _start_scene(settings)
+        app.state.event_router = EventRouter(RunRecorder(app.state.sessions, app.state.trace_writer),
+                                             app.state.hub, app.state.scene)
         supervisor = app.state.supervisor_factory(settings)
         if supervisor is not None:
+            supervisor.subscribe(app.state.event_router.handle)
             await run_in_threadpool(supervisor.start)
             app.state.supervisor = supervisor
         log.info("grindforce %s serving at %s (loop: %s)", __version__, settings.base_url,
@@ -179,4 +224,8 @@ async def _lifespan(app: FastAPI):
             await run_in_threadpool(app.state.supervisor.shutdown)  # the worker retracts first
         if app.state.trace_writer is not None:
             await run_in_threadpool(app.state.trace_writer.close)
+        if getattr(app.state, "hub", None) is not None:
+            await app.state.hub.stop()
+        if getattr(app.state, "scene", None) is not None:
+            await run_in_threadpool(app.state.scene.close)
         app.state.engine.dispose()

@@ -259,6 +259,8 @@ class TracePublic(BaseModel):
     samples: int = Field(description="samples stored")
     bucket: int = Field(description="stored samples per pair of points; 1 = every sample")
     channels: dict[str, list[float | None]]
+    markers: list[dict[str, Any]] = Field(default_factory=list,
+                                          description="state changes and the trip: {t s, k, label, alarm}")
 
 
 class CompareRun(BaseModel):

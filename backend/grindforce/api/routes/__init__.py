@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from . import audit, compliance, controller_configs, health, profiles, runs, users
+from . import audit, cell, compliance, controller_configs, health, profiles, runs, sysid, users
 
 routers = [
     health.router,
@@ -10,7 +10,9 @@ routers = [
     compliance.router,
     controller_configs.laws_router,
     controller_configs.router,
+    cell.router,  # before runs: POST /api/runs and /api/runs/abort
     runs.router,
+    sysid.router,
     users.me_router,
     users.router,
     users.tokens_router,

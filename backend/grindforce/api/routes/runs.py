@@ -106,9 +106,34 @@ def get_run(run_id: int, actor: ViewerDep, session: SessionDep):
 def get_trace(run_id: int, actor: ViewerDep, session: SessionDep, channels: list[str] | None = Channels,
               max_points: int | None = MaxPoints):
     """Every stored sample of a run (t s, forces N, corrections mm), or a min/max decimation of them."""
+    run = crud.get_run(session, run_id=run_id)
     trace = _trace(session, run_id, channels, max_points)
     return TracePublic(run_id=run_id, samples=trace.samples, bucket=trace.bucket,
-                       channels={c: _json_floats(v) for c, v in trace.columns.items()})
+                       channels={c: _json_floats(v) for c, v in trace.columns.items()},
+                       markers=_markers(session, run))
+
+
+def _markers(session, run) -> list[dict]:
+    """Where the pass changed state (from the full-rate state channel) and where it tripped."""
+    from ..live import STATE_NAMES
+
+    try:
+        full = read_trace(session, run_id=run.id, channels=["k", "t", "state"])
+    except KeyError:
+        return []
+    state, t, k = full.columns["state"], full.columns["t"], full.columns["k"]
+    out = []
+    if state.size:
+        change = np.flatnonzero(np.diff(state, prepend=np.nan) != 0)
+        for i in change:
+            if np.isfinite(state[i]):
+                out.append({"t": float(t[i]), "k": int(k[i]), "label": STATE_NAMES.get(int(state[i]), "?"),
+                            "alarm": int(state[i]) == 7})
+    fault = run.fault or {}
+    tick = fault.get("tick")
+    if isinstance(tick, int) and fault.get("cause") not in (None, "interrupted"):
+        out.append({"t": tick * units.SAMPLE_PERIOD, "k": tick, "label": f"trip: {fault.get('cause')}", "alarm": True})
+    return out
 
 
 @router.get("/{run_id}/trace.csv", name="runs.csv", responses={**NOT_FOUND, 200: {"content": {"text/csv": {}}}})

@@ -1,0 +1,322 @@
+"""The cell and its passes: start and abort a pass, the cell's state, tare, reset, limits, tick statistics,
+the live websocket and the 3D replay. Everything that moves goes through the loop supervisor.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from typing import Any
+
+from fastapi import APIRouter, HTTPException, Request, WebSocket, status
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from starlette.concurrency import run_in_threadpool
+from starlette.websockets import WebSocketDisconnect
+
+from ...control.disturbances import Disturbance
+from ...control.laws.params import LawParams
+from ...control.profiles import Profile
+from ...control.spec import ComplianceSpec, PlantSpec, RunSpec
+from ...errors import ConflictError, FieldError
+from ...loop.safety import SafetyLimits
+from ...store import crud
+from ...store.models import Role, RunStatus
+from ...store.traces import read_trace
+from ..deps import EngineerDep, LimitsDep, OperatorDep, SessionDep, SettingsDep, ViewerDep, authenticate_websocket
+from ..live import show_sample
+from ._common import AUTH, CONFLICT, INVALID, NOT_FOUND
+
+router = APIRouter(tags=["cell"], responses=AUTH)
+
+BUSY = {409: {"description": "the cell is busy (a pass is running) or the command is not legal in its state"}}
+NO_LOOP = {503: {"description": "this server runs no loop worker (cell disabled)"}}
+
+
+class RunStart(BaseModel):
+    """A pass: stored objects by id (operators), or any part inline (engineers).
+
+    The spec is assembled as: ``spec`` if given, else the profile, law configuration
+    and compliance model named by id (or given inline), on the cell's plant with
+    the given disturbance.
+    """
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={"examples": [
+            {"profile_id": 1, "controller_config_id": 1, "compliance_model_id": 2},
+            {"spec": {"law": {"kind": "nonlinear", "gain": 0.14},
+                      "profile": {"kind": "sinusoid", "amplitude": 10, "offset": 0, "ticks": 200}}},
+        ]},
+    )
+    name: str = Field("", max_length=200)
+    profile_id: int | None = None
+    controller_config_id: int | None = None
+    compliance_model_id: int | None = None
+    profile: Profile | None = Field(None, description="inline profile (engineer)")
+    law: LawParams | None = Field(None, description="inline law and parameters (engineer)")
+    model: ComplianceSpec | None = Field(None, description="inline compliance model (engineer)")
+    plant: PlantSpec | None = Field(None, description="the simulated cell's plant (engineer; default the cell's)")
+    disturbance: Disturbance | None = Field(None, description="positional disturbance of the simulated work")
+    spec: RunSpec | None = Field(None, description="a whole RunSpec (engineer)")
+    limits: SafetyLimits | None = Field(None, description="limits for this pass only (engineer; default the cell's)")
+
+
+def supervisor_of(request: Request):
+    sup = request.app.state.supervisor
+    if sup is None:
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, "this server runs no loop worker (cell disabled)")
+    return sup
+
+
+def _inline_fields(body: RunStart) -> list[str]:
+    return [f for f in ("profile", "law", "model", "plant", "spec", "limits") if getattr(body, f) is not None]
+
+
+def assemble_spec(session, body: RunStart, settings, limits: SafetyLimits) -> tuple[RunSpec, dict]:
+    """The RunSpec of a start request (product units) and the ids it came from."""
+    ids = {"profile_id": body.profile_id, "controller_config_id": body.controller_config_id,
+           "compliance_model_id": body.compliance_model_id}
+    if body.spec is not None:
+        spec = body.spec.to_product()
+    else:
+        if body.profile is not None:
+            profile = body.profile
+        elif body.profile_id is not None:
+            profile = crud.profile_model(crud.get_profile(session, profile_id=body.profile_id))
+        else:
+            raise FieldError(("profile_id",), "name a stored profile (or give one inline)")
+        if body.law is not None:
+            law = body.law
+        elif body.controller_config_id is not None:
+            law = crud.law_model(crud.get_controller_config(session, config_id=body.controller_config_id))
+        else:
+            raise FieldError(("controller_config_id",), "name a stored law configuration (or give one inline)")
+        if body.model is not None:
+            model = body.model
+        elif body.compliance_model_id is not None:
+            row = crud.get_compliance_model(session, model_id=body.compliance_model_id)
+            model = ComplianceSpec(a=row.a, b=row.b, branches=row.branches)
+        else:
+            raise FieldError(("compliance_model_id",), "name a stored compliance model (or give one inline)")
+        plant = body.plant or cell_plant(settings)
+        data: dict[str, Any] = {"name": body.name or None, "units": "product", "force_cap": limits.force_cap,
+                                "plant": plant.model_dump(), "model": model.model_dump(),
+                                "law": law.model_dump(), "profile": profile.model_dump()}
+        if body.disturbance is not None:
+            data["disturbance"] = body.disturbance.model_dump()
+        try:
+            spec = RunSpec.model_validate(data)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            raise FieldError(tuple(str(x) for x in err["loc"]) or ("spec",), err["msg"].removeprefix("Value error, "))
+    if spec.profile.values().max() > limits.force_cap:
+        raise FieldError(("profile",), f"peak force {spec.profile.values().max():.4g} N is above the cell's force cap "
+                                       f"of {limits.force_cap:g} N")
+    return spec, ids
+
+
+def cell_plant(settings) -> PlantSpec:
+    """The simulated cell's plant from the settings (cell.options.plant), else the thesis' nominal plant."""
+    opts = settings.cell.options or {}
+    return PlantSpec.model_validate(opts.get("plant", {}))
+
+
+@router.post("/api/runs", name="runs.start", status_code=status.HTTP_201_CREATED, tags=["runs"],
+             responses={**BUSY, **NO_LOOP, **INVALID, **NOT_FOUND})
+async def start_run(body: RunStart, request: Request, actor: OperatorDep, session: SessionDep,
+                    settings: SettingsDep, limits: LimitsDep):
+    """Start a pass: validate it, store the run, arm the worker (tare, approach) and start force control.
+
+    Operators start passes from stored profiles, law configurations and compliance models;
+    anything inline needs an engineer. A pass that is running gives 409; a profile above
+    the cell's force cap gives 422 before anything moves.
+    """
+    inline = _inline_fields(body)
+    if inline and not actor.role.allows(Role.engineer):
+        raise HTTPException(status.HTTP_403_FORBIDDEN,
+                            f"operators start passes from stored objects; inline {', '.join(inline)} needs an engineer")
+    sup = supervisor_of(request)
+    spec, ids = assemble_spec(session, body, settings, limits)
+    pass_limits = body.limits or limits
+    if "arm" not in sup.legal_commands:
+        raise ConflictError(f"the cell is {sup.state}: a pass cannot start now (legal: {', '.join(sup.legal_commands)})")
+    run = crud.create_run(session, spec=spec.model_dump(mode="json"), limits=pass_limits.model_dump(mode="json"),
+                          law=spec.law.kind, ticks=spec.ticks, name=body.name, cell=settings.cell.name,
+                          created_by_id=actor.user.id, **ids)
+    session.commit()
+    armed = await run_in_threadpool(sup.arm, spec, pass_limits, str(run.id))
+    if not armed.ok:
+        crud.finish_run(session, run=run, status=RunStatus.faulted, fault={"cause": "refused", "detail": armed.reason})
+        actor.commit(target=f"run:{run.id}", new={"refused": armed.reason})
+        raise ConflictError(f"the worker refused to arm: {armed.reason}")
+    router_ = getattr(request.app.state, "event_router", None)
+    if router_ is not None:
+        router_.contour_speed = spec.contour_speed
+        scene = getattr(request.app.state, "scene", None)
+        if scene is not None:
+            import numpy as np
+
+            s = np.linspace(0.0, spec.ticks * spec.contour_speed * 0.028, 200)
+            scene.set_contour(s, spec.disturbance.at(s))
+    crud.start_run(session, run=run)
+    started = await run_in_threadpool(sup.start_pass)
+    if not started.ok:
+        crud.finish_run(session, run=run, status=RunStatus.faulted, fault={"cause": "refused", "detail": started.reason})
+        actor.commit(target=f"run:{run.id}", new={"refused": started.reason})
+        raise ConflictError(f"the worker refused to start: {started.reason}")
+    actor.commit(target=f"run:{run.id}", new={"law": spec.law.kind, "profile": spec.profile.kind, "ticks": spec.ticks})
+    return {"id": run.id, "status": run.status.value, "state": started.state, "ticks": spec.ticks,
+            "spec": spec.model_dump(mode="json")}
+
+
+async def _command(request: Request, actor, name: str, target: str):
+    sup = supervisor_of(request)
+    result = await run_in_threadpool(getattr(sup, name))
+    if not result.ok:
+        raise ConflictError(f"{name} refused: {result.reason}")
+    actor.commit(target=target, new={"command": name, "state": result.state})
+    return {"ok": True, "state": result.state, "reason": result.reason, "legal": sup.legal_commands}
+
+
+@router.post("/api/runs/abort", name="runs.abort", tags=["runs"], responses={**BUSY, **NO_LOOP})
+async def abort(request: Request, actor: OperatorDep):
+    """Abort the pass in progress: the tool retracts at once (one request, no confirmation)."""
+    return await _command(request, actor, "abort", "cell")
+
+
+@router.post("/api/cell/tare", name="cell.tare", responses={**BUSY, **NO_LOOP})
+async def tare(request: Request, actor: OperatorDep):
+    """Bias the force sensor (out of contact, between passes)."""
+    return await _command(request, actor, "tare", "cell")
+
+
+@router.post("/api/cell/reset", name="cell.reset", responses={**BUSY, **NO_LOOP})
+async def reset(request: Request, actor: OperatorDep):
+    """Clear a fault so that a pass can be armed again."""
+    return await _command(request, actor, "reset", "cell")
+
+
+@router.get("/api/cell", name="cell.get")
+def cell_state(request: Request, actor: ViewerDep, settings: SettingsDep, limits: LimitsDep):
+    """The cell: its pass state and the commands legal in it, the last fault, limits, link health, tick statistics."""
+    sup = request.app.state.supervisor
+    hub = getattr(request.app.state, "hub", None)
+    out = {"name": settings.cell.name, "backend": settings.cell.backend, "loop": sup is not None,
+           "limits": limits.model_dump(), "clients": len(hub.clients) if hub else 0}
+    if sup is None:
+        return {**out, "state": "OFFLINE", "legal_commands": [], "run_id": None, "fault": None, "stats": {}}
+    run_id = sup.run_id
+    return {**out, "state": sup.state, "legal_commands": sup.legal_commands, "alive": sup.alive,
+            "run_id": int(run_id) if run_id and str(run_id).isdigit() else run_id, "fault": sup.fault,
+            "stats": _clean(sup.stats)}
+
+
+def _clean(x):
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    return x
+
+
+@router.get("/api/cell/stats", name="cell.stats")
+def cell_stats(request: Request, actor: ViewerDep):
+    """Tick lateness of the current or last pass (p50, p99, max ms), overruns."""
+    return _clean(supervisor_of(request).stats)
+
+
+@router.get("/api/cell/limits", name="cell.limits", response_model=SafetyLimits)
+def get_limits(actor: ViewerDep, limits: LimitsDep):
+    """The safety limits in force (N, mm, ms)."""
+    return limits
+
+
+@router.get("/api/cell/limits/schema", name="cell.limits_schema")
+def limits_schema(actor: ViewerDep):
+    """JSON schema of the limits, to build a form from."""
+    return SafetyLimits.model_json_schema()
+
+
+@router.put("/api/cell/limits", name="cell.put_limits", response_model=SafetyLimits, responses=INVALID)
+def put_limits(body: SafetyLimits, request: Request, actor: EngineerDep, limits: LimitsDep):
+    """Change the safety limits (from the next pass on; a running pass keeps the ones it was armed with)."""
+    from ..main import store_limits
+
+    old = limits.model_dump()
+    store_limits(request.app, body)
+    actor.commit(target="cell.limits", old=old, new=body.model_dump())
+    return body
+
+
+class ReplayRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    run_id: int
+    t: float = Field(ge=0, le=1e6, description="s from the start of the run")
+
+
+@router.post("/api/viz/replay", name="viz.replay", tags=["3d view"], responses=NOT_FOUND)
+def replay(body: ReplayRequest, request: Request, actor: ViewerDep, session: SessionDep):
+    """Pose the 3D view at the sample of a stored run nearest to time t."""
+    scene = getattr(request.app.state, "scene", None)
+    if scene is None:
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, "the 3D view is not running")
+    run = crud.get_run(session, run_id=body.run_id)
+    trace = read_trace(session, run_id=run.id)
+    if trace.samples == 0:
+        raise FieldError(("run_id",), "the run has no samples")
+    t = trace.columns.get("t")
+    import numpy as np
+
+    i = int(np.clip(np.searchsorted(t, body.t), 0, trace.samples - 1))
+    sample = {c: float(v[i]) for c, v in trace.columns.items()}
+    speed = (run.spec or {}).get("contour_speed", 8.89)
+    show_sample(scene, sample, speed, force=True)
+    return {"index": i, "sample": {k: (None if not math.isfinite(v) else v) for k, v in sample.items()}}
+
+
+@router.websocket("/ws/live")
+async def live(websocket: WebSocket):
+    """Live frames ``{"seq", "sent", "events": [...]}`` about 20 times a second: state changes, faults,
+    sample batches (every sample of a pass, in order) and tick statistics. Authenticate with ``?token=``.
+    A client that falls behind loses its oldest frames (the gap shows in ``seq``), never anyone else's.
+    """
+    app = websocket.app
+    try:
+        with app.state.sessions() as session:
+            await run_in_threadpool(authenticate_websocket, websocket, session, Role.viewer)
+    except HTTPException as exc:
+        await websocket.close(code=4401 if exc.status_code == 401 else 4403, reason=str(exc.detail))
+        return
+    hub = app.state.hub
+    await websocket.accept()
+    q = hub.subscribe()
+    try:
+        sup = app.state.supervisor
+        hello = {"type": "state", "state": sup.state if sup else "OFFLINE",
+                 "legal": sup.legal_commands if sup else [], "fault": sup.fault if sup else None,
+                 "run_id": sup.run_id if sup else None}
+        await websocket.send_text(hub.frame([_clean(hello)], advance=False))
+
+        async def reader():
+            while True:
+                msg = await websocket.receive()
+                if msg["type"] == "websocket.disconnect":
+                    return
+
+        read = asyncio.create_task(reader())
+        try:
+            while not read.done():
+                get = asyncio.create_task(q.get())
+                done, _ = await asyncio.wait({get, read}, return_when=asyncio.FIRST_COMPLETED)
+                if get in done:
+                    await websocket.send_text(get.result())
+                else:
+                    get.cancel()
+        finally:
+            read.cancel()
+    except (WebSocketDisconnect, RuntimeError):
+        pass
+    finally:
+        hub.unsubscribe(q)

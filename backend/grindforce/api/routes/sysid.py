@@ -1,0 +1,198 @@
+"""System identification on the cell (sections 3-5): run an experiment, list and get results, save a fit.
+
+The experiments run the :mod:`grindforce.sysid` studies on the simulated cell's
+plant (open loop, see :mod:`grindforce.sysid.experiment`); they are refused while
+a pass is running, since they would move the same robot. A result holds the full
+analysis plus a ``plot`` section shaped for the browser (figures 10-14 and 18-19).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+from fastapi import APIRouter, Request, status
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from starlette.concurrency import run_in_threadpool
+
+from ...errors import ConflictError, FieldError
+from ...store import crud
+from ...store.models import RunStatus
+from ...sysid._checks import SysidError
+from ...sysid.study import ComplianceStudySpec, FrfStudySpec, run_compliance_study, run_frf_study
+from ..deps import EngineerDep, SessionDep, SettingsDep, ViewerDep
+from ._common import AUTH, INVALID, NOT_FOUND, Limit, Offset
+from .cell import BUSY, cell_plant
+
+router = APIRouter(prefix="/api/sysid", tags=["system identification"], responses=AUTH)
+
+RANDOM_GAIN = {"low": 50.0, "high": 100.0}
+CONTACT_PRELOAD_N = 20.0
+"""Contact force held before a contact frf test (the thesis used 25 to 200 N, section 4)."""
+
+
+class ExperimentRequest(BaseModel):
+    """An experiment: the kind, and either the console's simple choices or a full study spec."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"kind": "frf", "level": "low"}, {"kind": "compliance"},
+        {"kind": "frf", "study": {"units": "thesis", "plant": {"robot_delay_s": 0.1}, "output": "acceleration"}},
+    ]})
+    kind: Literal["frf", "compliance"]
+    name: str = Field("", max_length=200)
+    level: Literal["low", "high"] = Field("low", description="random input gain 50 (low) or 100 (high), table 2")
+    contact: bool = Field(False, description="frf in contact: force output, flat random input (section 4)")
+    study: dict[str, Any] | None = Field(None, description="a full FrfStudySpec or ComplianceStudySpec (JSON)")
+
+
+class SaveCompliance(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(min_length=1, max_length=200)
+    description: str = Field("", max_length=5000)
+
+
+def _spec(body: ExperimentRequest, settings):
+    plant = cell_plant(settings).model_dump()
+    if body.study is not None:
+        data = {"plant": plant, **body.study}
+    elif body.kind == "frf":
+        data = {"units": "product", "plant": plant, "output": "force" if body.contact else "position",
+                "random": {"gain": RANDOM_GAIN[body.level], "filtered": not body.contact}}
+        if body.contact:
+            data["preload"] = CONTACT_PRELOAD_N
+    else:
+        data = {"units": "product", "plant": plant}
+    cls = FrfStudySpec if body.kind == "frf" else ComplianceStudySpec
+    try:
+        return cls.model_validate(data)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ("study", *map(str, err["loc"])) if body.study is not None else tuple(map(str, err["loc"]))
+        raise FieldError(loc or ("study",), err["msg"].removeprefix("Value error, ")) from None
+
+
+def _list(x) -> list:
+    a = np.asarray(x, dtype=float)
+    return [None if not np.isfinite(v) else float(v) for v in a.ravel()]
+
+
+def frf_plot(analysis) -> dict:
+    """Magnitude, phase (unwrapped and the thesis' display), coherence and the sine crosses."""
+    out: dict[str, Any] = {"kind": "frf", "output": analysis.output, "units": analysis.units, "notes": analysis.notes}
+    r = analysis.response
+    if r is not None:
+        out["frf"] = {"freq": _list(r.freqs), "magnitude": _list(r.magnitude), "phase_deg": _list(r.phase_deg),
+                      "phase_display_deg": _list(r.phase_display_deg), "coherence": _list(r.coherence)}
+        out["band"] = list(r.band) if r.band is not None else None
+    if analysis.sines:
+        ph = np.array([s.phase_unwrapped_deg for s in analysis.sines])
+        from ...sysid.spectra import display_phase
+
+        out["sine"] = {"freq": [s.frequency for s in analysis.sines], "magnitude": [s.magnitude for s in analysis.sines],
+                       "phase_deg": ph.tolist(), "phase_display_deg": _list(display_phase(ph))}
+    d = analysis.delay or analysis.sine_delay
+    if d is not None:
+        out["delay"] = {"tau_s": d.tau, "ticks": d.ticks, "residual_deg": d.residual_rms_deg,
+                        "models": d.models}
+    return out
+
+
+def compliance_plot(analysis) -> dict:
+    """Force against displacement per branch of the widest experiment, and the fitted model in bold."""
+    fit = analysis.fits[analysis.best]
+    z, f, br = fit.displacement, fit.force, fit.branch
+    comb = fit.combined
+    zz = np.linspace(0.0, float(np.max(z)) if z.size else 1.0, 100)
+    return {
+        "kind": "compliance", "units": fit.units, "label": analysis.labels[analysis.best],
+        "branches": {
+            "increasing": {"displacement": _list(z[br > 0]), "force": _list(f[br > 0])},
+            "decreasing": {"displacement": _list(z[br < 0]), "force": _list(f[br < 0])},
+        },
+        "model_curve": {"displacement": _list(zz), "force": _list(comb.force(zz))},
+        "fit": {"a": comb.a, "b": comb.b, "a_ci": list(comb.a_ci), "b_ci": list(comb.b_ci),
+                "product": {"a": fit.model.a, "b": fit.model.b}},
+        "hysteresis": fit.hysteresis.get("relative") if isinstance(fit.hysteresis, dict) else None,
+    }
+
+
+def _run(spec):
+    if isinstance(spec, FrfStudySpec):
+        a = run_frf_study(spec)
+        return a.to_dict(records=False), frf_plot(a), _frf_summary(a)
+    a = run_compliance_study(spec)
+    m = a.model
+    return a.to_dict(records=False), compliance_plot(a), f"a {m.a:.4g} 1/mm, b {m.b:.4g} N/mm"
+
+
+def _frf_summary(a) -> str:
+    d = a.delay or a.sine_delay
+    return f"delay {d.tau:.4f} s ({d.ticks} ticks)" if d is not None else "no delay fit"
+
+
+def _public(row) -> dict:
+    return {"id": row.id, "name": row.name, "kind": row.kind, "status": row.status.value, "spec": row.spec,
+            "result": row.result, "fault": row.fault, "created_at": row.created_at, "ended_at": row.ended_at,
+            "compliance_model_id": row.compliance_model_id,
+            "summary": (row.result or {}).get("summary", "")}
+
+
+@router.post("/experiments", name="sysid.run", status_code=status.HTTP_201_CREATED,
+             responses={**BUSY, **INVALID})
+async def run_experiment(body: ExperimentRequest, request: Request, actor: EngineerDep, session: SessionDep,
+                         settings: SettingsDep):
+    """Run an experiment on the cell and store its result (a 1024-sample record takes a few ms on the simulator)."""
+    sup = request.app.state.supervisor
+    if sup is not None and sup.state in ("ARMED", "APPROACH", "FORCE_CONTROL", "DEPART"):
+        raise ConflictError(f"the cell is {sup.state}: identification waits until the pass has ended")
+    spec = _spec(body, settings)
+    row = crud.create_experiment(session, kind=body.kind, spec=spec.model_dump(mode="json"), name=body.name,
+                                 created_by_id=actor.user.id)
+    session.commit()
+    try:
+        analysis, plot, summary = await run_in_threadpool(_run, spec)
+    except (SysidError, ValueError, ArithmeticError) as exc:
+        crud.finish_experiment(session, experiment=row, status=RunStatus.faulted, fault={"cause": "analysis", "detail": str(exc)})
+        actor.commit(target=f"sysid:{row.id}", new={"failed": str(exc)})
+        raise FieldError(("study",), f"the experiment ran but could not be analysed: {exc}") from None
+    crud.finish_experiment(session, experiment=row, status=RunStatus.complete,
+                           result={"analysis": analysis, "plot": plot, "summary": summary})
+    actor.commit(target=f"sysid:{row.id}", new={"kind": body.kind, "summary": summary})
+    out = _public(row)
+    out["result"] = plot
+    return out
+
+
+@router.get("/experiments", name="sysid.list")
+def list_experiments(actor: ViewerDep, session: SessionDep, offset: int = Offset, limit: int = Limit):
+    rows, total = crud.list_experiments(session, offset=offset, limit=limit)
+    items = [{k: v for k, v in _public(r).items() if k not in ("result", "spec")} for r in rows]
+    return {"items": items, "total": total, "offset": offset, "limit": limit}
+
+
+@router.get("/experiments/{experiment_id}", name="sysid.get", responses=NOT_FOUND)
+def get_experiment(experiment_id: int, actor: ViewerDep, session: SessionDep, full: bool = False):
+    """One experiment; ``result`` is the browser's plot data (``full=true``: the whole analysis too)."""
+    row = crud.get_experiment(session, experiment_id=experiment_id)
+    out = _public(row)
+    res = row.result or {}
+    out["result"] = res.get("plot")
+    if full:
+        out["analysis"] = res.get("analysis")
+    return out
+
+
+@router.post("/experiments/{experiment_id}/save-compliance", name="sysid.save", status_code=status.HTTP_201_CREATED,
+             responses={**NOT_FOUND, **INVALID, 409: {"description": "the name is taken"}})
+def save_compliance(experiment_id: int, body: SaveCompliance, actor: EngineerDep, session: SessionDep):
+    """Store the fitted compliance of a compliance experiment as a model the laws can use."""
+    row = crud.get_experiment(session, experiment_id=experiment_id)
+    plot = (row.result or {}).get("plot") or {}
+    if row.kind != "compliance" or "fit" not in plot:
+        raise FieldError(("experiment_id",), "only a finished compliance experiment has a fit to save")
+    prod = plot["fit"]["product"]
+    model = crud.create_compliance_model(session, name=body.name, a=prod["a"], b=prod["b"], source="sysid",
+                                         description=body.description or f"fitted by experiment {row.id}")
+    row.compliance_model_id = model.id
+    actor.commit(target=f"compliance:{model.id}", new={"a": model.a, "b": model.b, "experiment": row.id})
+    return {"id": model.id, "name": model.name, "a": model.a, "b": model.b, "source": model.source}
