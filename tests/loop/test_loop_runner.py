@@ -295,3 +295,28 @@ def test_whatever_the_cell_does_the_pass_ends_retracted(drop, stale, nan, spike,
     assert runner.retracted and runner.in_contact is False
     check_retracted(record, a, trip_tick=record["fault"]["tick"] if record["fault"] else None)
     json.dumps(record, allow_nan=False)
+
+
+class RobotPacedCell(SimulatedCell):
+    """A simulated cell whose robot paces the loop (as VAL-II's ALTER interrupts do): it brings its clock."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        from grindforce.loop.clock import DeadlineClock
+
+        self.robot_clock = DeadlineClock(period_ns=1_000_000, spin_ns=200_000)  # a fast robot, 1 ms
+
+    def clock(self):
+        return self.robot_clock
+
+
+def test_a_cell_that_brings_its_own_clock_paces_the_loop():
+    spec = short_spec(ticks=40)
+    runner = PassRunner(clock="free", cell_factory=lambda s: RobotPacedCell.from_spec(s))
+    runner.arm(spec)
+    runner.start_pass()
+    a = runner.samples()
+    assert runner.record["clock"] == "cell" and runner.record["state"] == "COMPLETE"
+    assert_array_equal(a["t"], a["k"] * 1e-3)  # t = k T of the robot's period
+    fc = a["state"] == FC
+    assert_array_equal(a["y"][fc], simulate(spec).y)  # the law does not care who keeps time

@@ -248,3 +248,56 @@ def test_when_the_parent_is_killed_the_worker_retracts_and_exits(tmp_path):
     assert done["state"] == "FAULTED" and done["fault"]["cause"] == "parent_lost"
     assert done["last_record"]["retract"]["in_contact"] is False
     print(f"the worker's own figure: exit {done['exit_after_loss_s'] * 1000:.0f} ms after it saw the loss")
+
+
+def test_sigterm_retracts_and_exits(tmp_path):
+    note = tmp_path / "note.json"
+    s = LoopSupervisor(clock="realtime", exit_note=note)
+    s.start()
+    ev = Events(s)
+    start_and_wait(s, ev, short_spec(ticks=500), "FORCE_CONTROL")
+    os.kill(s.pid, signal.SIGTERM)
+    record = ev.result()
+    assert record["state"] == "FAULTED" and record["fault"]["cause"] == "terminated"
+    check_retracted(record, rows_of(ev, record), trip_tick=record["fault"]["tick"])
+    ev.wait(lambda e: e["type"] == "exit")
+    s.shutdown()
+    done = json.loads(note.read_text())
+    assert done["reason"].startswith("terminated") and done["retracted"]
+
+
+def rows_of(events, record):
+    from grindforce.loop.runner import rows_to_arrays
+
+    return rows_to_arrays([row for e in events.seen + list(events.q.queue)
+                           if e["type"] == "samples" and e["run_id"] == record["run_id"] for row in e["rows"]])
+
+
+HUNG_PARENT = PARENT.replace(
+    'sup = LoopSupervisor(clock="realtime", exit_note=sys.argv[1])',
+    'from grindforce.cell.simulated import SimulatedCell, SimulatedCellOptions\n'
+    '    opts = SimulatedCellOptions.model_validate({"faults": {"slow": {"ticks": [40]}, "slow_s": 10}})\n'
+    '    sup = LoopSupervisor(clock="realtime", exit_note=sys.argv[1], cell_factory=SimulatedCell.factory(opts))',
+).replace("time.sleep(0.3)  # pressing on the work", "time.sleep(1.5)  # the cell hangs at tick 40")
+
+
+def test_a_worker_stuck_in_a_cell_call_still_exits_when_the_parent_dies(tmp_path):
+    script, note = tmp_path / "parent.py", tmp_path / "note.json"
+    script.write_text(HUNG_PARENT)
+    env = {**os.environ, "PYTHONPATH": str(BACKEND)}
+    parent = subprocess.Popen([sys.executable, str(script), str(note)], stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        worker = json.loads(parent.stdout.readline())["worker"]
+        os.kill(parent.pid, signal.SIGKILL)
+        parent.wait()
+        deadline = time.monotonic() + 10.0
+        while not gone(worker) and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert gone(worker)
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+    done = json.loads(note.read_text())
+    # the watchdog ended it: the tick thread never came back from the cell to retract, and the note says so
+    assert done["forced"] and done["reason"].startswith("parent_lost") and not done["retracted"]
+    assert done["state"] == "FORCE_CONTROL"

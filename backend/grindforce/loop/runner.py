@@ -118,6 +118,8 @@ class PassRunner:
         self.controller = None
         self.safety: SafetySupervisor | None = None
         self.clock = None
+        self.clock_source = clock
+        """"realtime", "free" or "cell" (the cell's own clock paced the last pass)."""
         self.rows: list[tuple] = []
         self.histogram = LatenessHistogram()
         self.record: dict | None = None
@@ -256,6 +258,7 @@ class PassRunner:
         self.safety = SafetySupervisor(self.limits)
         own = cell.clock()
         self.clock = own if own is not None else (DeadlineClock() if self.mode == "realtime" else FreeRunningClock())
+        self.clock_source = "cell" if own is not None else self.mode
         self.histogram = LatenessHistogram()
         self.rows = []
         self._period_s = self.clock.period_ns * 1e-9 if own is not None else units.SAMPLE_PERIOD
@@ -476,7 +479,7 @@ class PassRunner:
             "spec": spec.model_dump(mode="json"),
             "limits": limits.model_dump(),
             "cell": self.cell_name,
-            "clock": self._clock_name(),
+            "clock": self.clock_source,
             "units": "product",
             "columns": list(COLUMNS),
             "rows": len(rows),
@@ -489,15 +492,6 @@ class PassRunner:
             "started_at": datetime.fromtimestamp(started_wall, timezone.utc).isoformat(),
             "duration_s": duration,
         }
-
-    def _clock_name(self) -> str:
-        if self.clock is None:
-            return self.mode
-        if isinstance(self.clock, DeadlineClock):
-            return "realtime"
-        if isinstance(self.clock, FreeRunningClock):
-            return "free"
-        return "cell"
 
 
 __all__ = ["PassRunner", "COLUMNS", "rows_to_arrays", "ABORT_CAUSES"]
