@@ -301,3 +301,16 @@ def test_a_worker_stuck_in_a_cell_call_still_exits_when_the_parent_dies(tmp_path
     # the watchdog ended it: the tick thread never came back from the cell to retract, and the note says so
     assert done["forced"] and done["reason"].startswith("parent_lost") and not done["retracted"]
     assert done["state"] == "FORCE_CONTROL"
+
+
+def test_an_abort_queued_behind_a_start_stops_the_approach_at_once():
+    slow_robot = SimulatedCell.factory(SimulatedCellOptions(approach_s=20.0))
+    with LoopSupervisor(clock="realtime", cell_factory=slow_robot) as s:
+        ev = Events(s)
+        assert s.arm(short_spec(ticks=40)).ok
+        with s._send_lock:  # both on the wire back to back (worker.py's protocol): the abort waits behind the start
+            s._conn.send({"cmd": "start", "id": 10_001})
+            s._conn.send({"cmd": "abort", "id": 10_002})
+        record = ev.result(timeout=10.0)  # far sooner than the 20 s approach
+        assert record["state"] == "ABORTED" and record["force_control_ticks"] == 0
+        assert record["aborted"]["state"] == "APPROACH"

@@ -183,6 +183,8 @@ class PassRunner:
         self.spec, self.limits, self.cell, self.controller = spec, limits, cell, controller
         self.cell_name = getattr(cell, "name", type(cell).__name__)
         self._r = r.tolist()
+        self.stop.clear()  # a stop meant for an earlier pass does not carry over
+        self.stop_reason = None
         self.run_id = run_id or uuid.uuid4().hex
         self.rows = []
         self.record = None
@@ -227,8 +229,8 @@ class PassRunner:
         """Accept ``start``: the state becomes APPROACH; :meth:`run` then runs the pass."""
         if (refused := self._refused("start")) is not None:
             return refused
-        self.stop.clear()
-        self.stop_reason = None
+        # The stop event is not cleared here: an abort that came while the start was
+        # queued stops the approach at once. arm() clears it.
         self.machine.to(S.APPROACH)
         return self.machine.result(True, "started")
 
@@ -434,6 +436,7 @@ class PassRunner:
                                                                   "depart_error": None}, time.time(), 0.0)
         self.machine.to(final, fault)
         self._emit({"type": "result", "run_id": self.run_id, "record": self.record})
+        self.stop.clear()
 
     def _close_cell(self, cell: Cell | None = None) -> None:
         cell = cell or self.cell

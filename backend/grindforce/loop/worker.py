@@ -11,7 +11,7 @@ or a slow client cannot delay a tick. Its threads:
   CPUs poll rather than halt) and a short GIL switch interval; the collector is
   frozen and disabled during a pass.
 * **commands**: reads the pipe. ``abort`` and ``shutdown`` also set the runner's
-  stop event at once, so they interrupt an approach in progress. End of file on
+  stop event at once (from ARMED on), so they interrupt an approach in progress. End of file on
   the pipe means the parent is gone.
 * **sender**: drains an unbounded deque the tick thread appends to, batching
   sample rows (every ~100 ms: the tick thread wakes it every 4 ticks, right after
@@ -50,6 +50,9 @@ from .clock import PERIOD_NS
 from .passes import ACTIVE, PassState
 from .runner import COLUMNS, PassRunner
 
+STOPPABLE = ACTIVE | {PassState.ARMED}
+"""States in which abort and shutdown set the stop event from the command thread at once
+(ARMED too: a start may be queued behind them, whose approach must not begin)."""
 HARD_EXIT_S = 0.45
 """After losing the parent, the watchdog ends the process this long after if the tick thread has not."""
 
@@ -217,7 +220,7 @@ class Worker:
             except Exception:  # an unpicklable message: ignore it, keep listening
                 continue
             name = msg.get("cmd")
-            if name in ("abort", "shutdown") and self.runner.machine.state in ACTIVE:
+            if name in ("abort", "shutdown") and self.runner.machine.state in STOPPABLE:
                 self.runner.request_stop(name)
                 msg["stopped"] = True
             if name == "shutdown":
