@@ -1,7 +1,6 @@
 """The pass runner in-process: free-running arrays equal simulate's, every trip retracts, aborts, property test."""
 
 import json
-import math
 import threading
 from pathlib import Path
 

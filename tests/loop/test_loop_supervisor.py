@@ -16,9 +16,9 @@ from numpy.testing import assert_array_equal
 
 from grindforce.cell.simulated import SimulatedCell, SimulatedCellOptions
 from grindforce.control.simulate import simulate
-from grindforce.loop import LoopSupervisor, PassState, SafetyLimits
+from grindforce.loop import LoopSupervisor, SafetyLimits
 
-from conftest import CHANNELS, DEPART, FC, check_retracted, short_spec
+from conftest import CHANNELS, FC, check_retracted, short_spec
 
 BACKEND = Path(__file__).resolve().parents[2] / "backend"
 APPROACH_S = 0.3

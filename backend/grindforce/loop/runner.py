@@ -35,7 +35,7 @@ from typing import Callable
 import numpy as np
 from pydantic import ValidationError
 
-from ..cell.base import Cell, CellError
+from ..cell.base import Cell
 from ..cell.simulated import SimulatedCell
 from ..commands._common import format_validation_error
 from ..control import units

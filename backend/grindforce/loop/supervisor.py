@@ -45,7 +45,6 @@ import multiprocessing
 import os
 import queue
 import threading
-import time
 import uuid
 from typing import Callable
 
