@@ -35,7 +35,7 @@ from typing import Callable
 import numpy as np
 from pydantic import ValidationError
 
-from ..cell.base import Cell, CellError
+from ..cell.base import Cell
 from ..cell.simulated import SimulatedCell
 from ..commands._common import format_validation_error
 from ..control import units
@@ -118,6 +118,8 @@ class PassRunner:
         self.controller = None
         self.safety: SafetySupervisor | None = None
         self.clock = None
+        self.clock_source = clock
+        """"realtime", "free" or "cell" (the cell's own clock paced the last pass)."""
         self.rows: list[tuple] = []
         self.histogram = LatenessHistogram()
         self.record: dict | None = None
@@ -181,6 +183,8 @@ class PassRunner:
         self.spec, self.limits, self.cell, self.controller = spec, limits, cell, controller
         self.cell_name = getattr(cell, "name", type(cell).__name__)
         self._r = r.tolist()
+        self.stop.clear()  # a stop meant for an earlier pass does not carry over
+        self.stop_reason = None
         self.run_id = run_id or uuid.uuid4().hex
         self.rows = []
         self.record = None
@@ -225,8 +229,8 @@ class PassRunner:
         """Accept ``start``: the state becomes APPROACH; :meth:`run` then runs the pass."""
         if (refused := self._refused("start")) is not None:
             return refused
-        self.stop.clear()
-        self.stop_reason = None
+        # The stop event is not cleared here: an abort that came while the start was
+        # queued stops the approach at once. arm() clears it.
         self.machine.to(S.APPROACH)
         return self.machine.result(True, "started")
 
@@ -256,6 +260,7 @@ class PassRunner:
         self.safety = SafetySupervisor(self.limits)
         own = cell.clock()
         self.clock = own if own is not None else (DeadlineClock() if self.mode == "realtime" else FreeRunningClock())
+        self.clock_source = "cell" if own is not None else self.mode
         self.histogram = LatenessHistogram()
         self.rows = []
         self._period_s = self.clock.period_ns * 1e-9 if own is not None else units.SAMPLE_PERIOD
@@ -431,6 +436,7 @@ class PassRunner:
                                                                   "depart_error": None}, time.time(), 0.0)
         self.machine.to(final, fault)
         self._emit({"type": "result", "run_id": self.run_id, "record": self.record})
+        self.stop.clear()
 
     def _close_cell(self, cell: Cell | None = None) -> None:
         cell = cell or self.cell
@@ -476,7 +482,7 @@ class PassRunner:
             "spec": spec.model_dump(mode="json"),
             "limits": limits.model_dump(),
             "cell": self.cell_name,
-            "clock": self._clock_name(),
+            "clock": self.clock_source,
             "units": "product",
             "columns": list(COLUMNS),
             "rows": len(rows),
@@ -489,15 +495,6 @@ class PassRunner:
             "started_at": datetime.fromtimestamp(started_wall, timezone.utc).isoformat(),
             "duration_s": duration,
         }
-
-    def _clock_name(self) -> str:
-        if self.clock is None:
-            return self.mode
-        if isinstance(self.clock, DeadlineClock):
-            return "realtime"
-        if isinstance(self.clock, FreeRunningClock):
-            return "free"
-        return "cell"
 
 
 __all__ = ["PassRunner", "COLUMNS", "rows_to_arrays", "ABORT_CAUSES"]
