@@ -53,6 +53,8 @@ class CellSettings(BaseModel):
         description="backend options: for the simulator a PlantSpec (see grindforce.control.spec); "
         "for hardware the port or address, baud rate, timeouts",
     )
+    exit_note: Path | None = Field(None, description="a file the loop worker writes a JSON note to as it exits "
+                                                     "(why, its last state, whether the tool was retracted)")
 
 
 class AuthSettings(BaseModel):

@@ -64,7 +64,7 @@ def default_supervisor(settings: Settings):
     except ImportError:
         log.warning("no loop worker in this build (grindforce.loop.supervisor): serving stored data only")
         return None
-    return LoopSupervisor(clock="realtime")
+    return LoopSupervisor(clock="realtime", exit_note=settings.cell.exit_note)
 
 
 def create_app(settings: Settings | None = None, *, supervisor_factory: SupervisorFactory = default_supervisor

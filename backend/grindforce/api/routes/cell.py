@@ -206,7 +206,7 @@ def cell_state(request: Request, actor: ViewerDep, settings: SettingsDep, limits
     if sup is None:
         return {**out, "state": "OFFLINE", "legal_commands": [], "run_id": None, "fault": None, "stats": {}}
     run_id = sup.run_id
-    return {**out, "state": sup.state, "legal_commands": sup.legal_commands, "alive": sup.alive,
+    return {**out, "state": sup.state, "legal_commands": sup.legal_commands, "alive": sup.alive, "worker_pid": sup.pid,
             "run_id": int(run_id) if run_id and str(run_id).isdigit() else run_id, "fault": sup.fault,
             "stats": _clean(sup.stats)}
 

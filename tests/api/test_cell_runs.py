@@ -1,0 +1,188 @@
+"""Passes through the real app and the real loop worker (real-time clock, simulated cell)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import shutil
+import time
+
+import pytest
+
+from grindforce.api.main import create_app
+
+from .conftest import make_settings, start_console
+
+SHORT = {"kind": "sinusoid", "amplitude": 5.0, "offset": 0.0, "frequency": 0.5, "ticks": 60}
+LONG = {"kind": "constant", "value": 5.0, "ticks": 2000}
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory, migrated_db):
+    tmp = tmp_path_factory.mktemp("cell")
+    shutil.copy(migrated_db, tmp / "gf.db")
+    c = start_console(create_app(make_settings(tmp, cell={"enabled": True})))
+    ids = {}
+    ids["profile"] = c.post("/api/profiles", {"name": "short sine", "profile": SHORT}).json()["id"]
+    ids["long"] = c.post("/api/profiles", {"name": "long constant", "profile": LONG}).json()["id"]
+    ids["config"] = c.post("/api/controller-configs", {"name": "nl", "law": {"kind": "nonlinear", "gain": 0.14}}).json()["id"]
+    models = c.get("/api/compliance-models").json()["items"]
+    ids["model"] = next(m["id"] for m in models if m["name"] == "thesis-a0.011-b0.17")
+    c.ids = ids
+    yield c
+    c.client.__exit__(None, None, None)
+
+
+def stored(c, profile="profile"):
+    return {"profile_id": c.ids[profile], "controller_config_id": c.ids["config"], "compliance_model_id": c.ids["model"]}
+
+
+def wait_end(c, run_id, timeout=30.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        run = c.get(f"/api/runs/{run_id}").json()
+        if run["status"] not in ("created", "running") and c.get("/api/cell").json()["state"] != "DEPART":
+            return run
+        time.sleep(0.1)
+    raise AssertionError(f"run {run_id} did not end: {run}")
+
+
+def test_operator_runs_a_pass_from_stored_objects(cell):
+    r = cell.post("/api/runs", stored(cell), role="operator")
+    assert r.status_code == 201, r.text
+    run = wait_end(cell, r.json()["id"])
+    assert run["status"] == "complete"
+    assert run["metrics"]["rms_error"] < 0.05  # exact model, pure delay: tracking from tick n on
+    assert run["metrics"]["lateness"]["overruns"] == 0
+    assert run["spec"]["law"]["kind"] == "nonlinear" and run["profile_id"] == cell.ids["profile"]
+    trace = cell.get(f"/api/runs/{run['id']}/trace").json()
+    k = trace["channels"]["k"]
+    assert trace["samples"] == run["samples"] >= SHORT["ticks"]
+    fc = [i for i, s in enumerate(trace["channels"]["state"]) if s == 3.0]
+    assert [k[i] for i in fc] == list(range(SHORT["ticks"]))  # every force-control tick, in order
+    labels = [m["label"] for m in trace["markers"]]
+    assert labels[:2] == ["FORCE_CONTROL", "DEPART"]
+    text = cell.get(f"/api/runs/{run['id']}/trace.csv").text
+    rows = list(csv.DictReader(io.StringIO(text)))
+    assert len(rows) == trace["samples"]
+    assert float(rows[10]["y"]) == pytest.approx(trace["channels"]["y"][10])
+    # the audit log has the start
+    assert any(e["action"] == "runs.start" and e["result"] == "ok" for e in cell.audit())
+
+
+def test_a_second_start_while_running_is_a_409_and_abort_retracts(cell):
+    r = cell.post("/api/runs", stored(cell, "long"), role="operator")
+    assert r.status_code == 201, r.text
+    busy = cell.post("/api/runs", stored(cell), role="operator")
+    assert busy.status_code == 409 and "cannot start" in busy.json()["detail"]
+    time.sleep(0.5)
+    a = cell.post("/api/runs/abort", role="operator")
+    assert a.status_code == 200, a.text
+    run = wait_end(cell, r.json()["id"])
+    assert run["status"] == "aborted"
+    assert run["metrics"]["retract"]["in_contact"] is False
+    assert run["samples"] < LONG["ticks"]
+    assert cell.get("/api/cell").json()["state"] == "ABORTED"
+    # abort when nothing runs: refused with the reason; after an abort the operator resets the cell
+    again = cell.post("/api/runs/abort", role="operator")
+    assert again.status_code == 409 and "abort" in again.json()["detail"]
+    refused = cell.post("/api/runs", stored(cell), role="operator")
+    assert refused.status_code == 409 and "reset" in refused.json()["detail"]
+    reset = cell.post("/api/cell/reset", role="operator")
+    assert reset.status_code == 200 and reset.json()["state"] == "IDLE" and reset.json()["legal"] == ["arm"]
+
+
+def test_inline_specs_need_an_engineer_and_profiles_above_the_cap_never_move(cell):
+    inline = {"spec": {"law": {"kind": "nonlinear"}, "profile": SHORT}}
+    r = cell.post("/api/runs", inline, role="operator")
+    assert r.status_code == 403 and "engineer" in r.json()["detail"]
+    over = {"profile": {"kind": "constant", "value": 60.0, "ticks": 50}, "controller_config_id": cell.ids["config"],
+            "compliance_model_id": cell.ids["model"]}
+    r = cell.post("/api/runs", over, role="engineer")
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"][:2] == ["body", "profile"]
+    assert "force cap" in r.json()["detail"][0]["msg"]
+    assert cell.get("/api/cell").json()["state"] in ("IDLE", "COMPLETE", "ABORTED")
+    missing = cell.post("/api/runs", {"profile_id": cell.ids["profile"]}, role="operator")
+    assert missing.status_code == 422 and missing.json()["detail"][0]["loc"][-1] == "controller_config_id"
+    unknown = cell.post("/api/runs", {**stored(cell), "profile_id": 99999}, role="operator")
+    assert unknown.status_code == 404
+
+
+def test_lowering_the_cap_refuses_a_stored_profile_above_it(cell):
+    old = cell.get("/api/cell/limits").json()
+    assert cell.call("PUT", "/api/cell/limits", "engineer", json={**old, "force_cap": 3.0}).status_code == 200
+    try:
+        r = cell.post("/api/runs", stored(cell), role="operator")
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "profile"
+    finally:
+        assert cell.call("PUT", "/api/cell/limits", "engineer", json=old).status_code == 200
+    bad = cell.call("PUT", "/api/cell/limits", "engineer", json={**old, "min_correction": 5, "max_correction": 1})
+    assert bad.status_code == 422 and "min_correction" in bad.text
+
+
+def test_live_websocket_streams_every_sample_in_order(cell):
+    with cell.client.websocket_connect(f"/ws/live?token={cell.tokens['viewer']}") as ws:
+        first = json.loads(ws.receive_text())
+        assert first["events"][0]["type"] == "state"
+        r = cell.post("/api/runs", stored(cell), role="operator")
+        assert r.status_code == 201
+        run_id = str(r.json()["id"])
+        rows, seqs, states, result = [], [first["seq"]], [], None
+        deadline = time.monotonic() + 30
+        while result is None and time.monotonic() < deadline:
+            frame = json.loads(ws.receive_text())
+            seqs.append(frame["seq"])
+            for ev in frame["events"]:
+                if ev.get("run_id") not in (None, run_id):
+                    continue
+                if ev["type"] == "samples":
+                    col = ev["columns"].index("k")
+                    st = ev["columns"].index("state")
+                    rows += [(row[col], row[st]) for row in ev["rows"]]
+                elif ev["type"] == "state":
+                    states.append(ev["state"])
+                elif ev["type"] == "result":
+                    result = ev
+    assert result is not None and result["record"]["state"] == "COMPLETE"
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # no gap for a client that keeps up
+    fc = [k for k, s in rows if s == "FORCE_CONTROL"]
+    assert fc == list(range(SHORT["ticks"]))
+    assert states[-1] == "COMPLETE" and "FORCE_CONTROL" in states
+    wait_end(cell, int(run_id))
+
+
+def test_websocket_needs_a_token(cell):
+    from starlette.websockets import WebSocketDisconnect
+
+    with pytest.raises(WebSocketDisconnect) as exc:
+        with cell.client.websocket_connect("/ws/live"):
+            pass
+    assert exc.value.code == 4401
+
+
+def test_system_identification_runs_and_its_fit_becomes_a_model(cell):
+    frf = cell.post("/api/sysid/experiments", {"kind": "frf", "level": "low"}, role="engineer")
+    assert frf.status_code == 201, frf.text
+    res = frf.json()["result"]
+    assert res["delay"]["ticks"] == 4  # the simulated robot's 4-tick delay (open loop: send, then sample)
+    assert len(res["frf"]["freq"]) == len(res["frf"]["coherence"]) > 10
+    comp = cell.post("/api/sysid/experiments", {"kind": "compliance"}, role="engineer")
+    assert comp.status_code == 201, comp.text
+    fit = comp.json()["result"]["fit"]["product"]
+    from grindforce.control.compliance import preset
+
+    truth = preset("thesis-a0.011-b0.17")
+    assert fit["a"] == pytest.approx(truth.a, rel=0.05) and fit["b"] == pytest.approx(truth.b, rel=0.05)
+    saved = cell.post(f"/api/sysid/experiments/{comp.json()['id']}/save-compliance", {"name": "fitted today"},
+                      role="engineer")
+    assert saved.status_code == 201, saved.text
+    model = cell.get(f"/api/compliance-models/{saved.json()['id']}").json()
+    assert model["source"] == "sysid" and model["a"] == pytest.approx(fit["a"])
+    no_fit = cell.post(f"/api/sysid/experiments/{frf.json()['id']}/save-compliance", {"name": "x"}, role="engineer")
+    assert no_fit.status_code == 422
+    listed = cell.get("/api/sysid/experiments").json()
+    assert listed["total"] >= 2 and listed["items"][0]["summary"]
+    bad = cell.post("/api/sysid/experiments", {"kind": "frf", "study": {"output": "velocity"}}, role="engineer")
+    assert bad.status_code == 422 and "output" in json.dumps(bad.json()["detail"])

@@ -1,0 +1,160 @@
+"""The real server as its own process (uvicorn, real worker, real SQLite file): a stuck websocket client,
+SIGKILL of the server mid-pass, and the restart that finds the run interrupted with its samples."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+from websockets.sync.client import connect
+
+LONG = {"kind": "constant", "value": 5.0, "ticks": 3000}  # 84 s: it never ends by itself here
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    def __init__(self, tmp: Path, port: int):
+        self.tmp, self.port = tmp, port
+        env = {**os.environ, "GRINDFORCE_DATABASE_URL": f"sqlite:///{tmp / 'gf.db'}",
+               "GRINDFORCE_VIZ_ENABLED": "false", "GRINDFORCE_CELL__EXIT_NOTE": str(tmp / "exit.json"),
+               "PYTHONUNBUFFERED": "1"}
+        self.log = open(tmp / f"server-{time.monotonic_ns()}.log", "w+")
+        self.proc = subprocess.Popen([sys.executable, "-m", "grindforce.cli", "serve", "--port", str(port)],
+                                     stdout=self.log, stderr=subprocess.STDOUT, env=env, cwd=tmp)
+        self.base = f"http://127.0.0.1:{port}"
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(self.base + "/api/health", timeout=1).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                pass
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.2)
+        raise AssertionError("server did not start:\n" + self.output())
+
+    def output(self) -> str:
+        self.log.flush()
+        return Path(self.log.name).read_text()
+
+    def token(self) -> str:
+        m = re.search(r"gf_[A-Za-z0-9_-]{43}", self.output())
+        assert m, self.output()
+        return m.group(0)
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(20)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+        self.log.close()
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie is gone for our purposes
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.slow
+def test_sigkill_mid_pass_then_restart(tmp_path):
+    port = free_port()
+    server = Server(tmp_path, port)
+    try:
+        token = server.token()
+        h = {"Authorization": f"Bearer {token}"}
+        api = httpx.Client(base_url=server.base, headers=h, timeout=10)
+        pid_profile = api.post("/api/profiles", json={"name": "long", "profile": LONG}).json()["id"]
+        cfg = api.post("/api/controller-configs", json={"name": "nl", "law": {"kind": "nonlinear"}}).json()["id"]
+        model = next(m["id"] for m in api.get("/api/compliance-models").json()["items"])
+
+        # one client that reads, one that connects and never reads a byte
+        stuck = connect(f"ws://127.0.0.1:{port}/ws/live?token={token}", max_size=None)
+        seen: list[int] = []
+        seqs: list[int] = []
+        stop = threading.Event()
+
+        def reader():
+            with connect(f"ws://127.0.0.1:{port}/ws/live?token={token}", max_size=None) as ws:
+                while not stop.is_set():
+                    try:
+                        frame = json.loads(ws.recv(timeout=1))
+                    except TimeoutError:
+                        continue
+                    except Exception:
+                        return
+                    seqs.append(frame["seq"])
+                    for ev in frame["events"]:
+                        if ev["type"] == "samples":
+                            k, st = ev["columns"].index("k"), ev["columns"].index("state")
+                            seen.extend(row[k] for row in ev["rows"] if row[st] == "FORCE_CONTROL")
+
+        t = threading.Thread(target=reader, daemon=True)
+        t.start()
+        time.sleep(0.5)
+        run = api.post("/api/runs", json={"profile_id": pid_profile, "controller_config_id": cfg,
+                                          "compliance_model_id": model})
+        assert run.status_code == 201, run.text
+        run_id = run.json()["id"]
+        worker = api.get("/api/cell").json()["worker_pid"]
+        assert pid_alive(worker)
+        time.sleep(4.0)
+        assert seen and seen == list(range(len(seen))), "the reading client missed samples beside a stuck one"
+        assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+        last_seen = seen[-1]
+
+        killed_at = time.monotonic()
+        server.proc.send_signal(signal.SIGKILL)
+        server.proc.wait(10)
+        while pid_alive(worker) and time.monotonic() - killed_at < 5:
+            time.sleep(0.01)
+        gone_after = time.monotonic() - killed_at
+        print(f"worker {worker} gone {gone_after * 1000:.0f} ms after the server's SIGKILL")
+        assert not pid_alive(worker)
+        note = json.loads((tmp_path / "exit.json").read_text())
+        assert note["reason"].startswith("parent_lost") and note["retracted"] is True and note["in_contact"] is False, note
+        print(f"worker's own figure: exit {note['exit_after_loss_s']} s after it saw the loss")
+        stop.set()
+        stuck.close()
+    finally:
+        server.stop()
+
+    again = Server(tmp_path, free_port())
+    try:
+        api = httpx.Client(base_url=again.base, headers={"Authorization": f"Bearer {token}"}, timeout=10)
+        r = api.get(f"/api/runs/{run_id}").json()
+        assert r["status"] == "interrupted"
+        trace = api.get(f"/api/runs/{run_id}/trace", params={"channels": ["k", "state"]}).json()
+        fc = [k for k, s in zip(trace["channels"]["k"], trace["channels"]["state"]) if s == 3.0]
+        assert fc == list(range(len(fc)))  # what was stored is every sample, in order
+        lost = last_seen - fc[-1]
+        print(f"stored up to k={fc[-1]}, the live client had seen k={last_seen}: {lost} ticks later")
+        assert lost <= 36, "more than one second of samples (36 ticks) was lost"
+        assert api.get("/api/cell").json()["state"] == "IDLE"  # a fresh worker
+    finally:
+        again.stop()
