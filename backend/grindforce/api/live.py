@@ -7,8 +7,9 @@ every event of the worker, in order. Each consumer is cheap there:
   (a queue; the writer thread stores them at most ``trace_flush_s`` later) and
   writes the run's start and end (status, metrics, fault) in short transactions;
 * :class:`LiveHub` moves the event onto the server's event loop, where a
-  broadcaster batches everything that arrived into one frame every 50 ms (20 per
-  second), numbers it, and puts it in every client's bounded queue; a full queue
+  broadcaster wakes on it, waits ``interval_s`` (10 ms) for more, packs everything
+  that arrived into one numbered frame (the worker sends a batch every tick, so about
+  36 frames a second in a pass) and puts it in every client's bounded queue; a full queue
   drops its *oldest* frame, so a slow or stuck client loses frames (and sees the
   gap in the sequence numbers) but never delays another client, the recorder or
   the loop;
@@ -112,7 +113,7 @@ class RunRecorder:
 class LiveHub:
     """Fans the worker's events out to websocket clients, each with its own bounded queue."""
 
-    def __init__(self, queue_frames: int = 100, interval_s: float = 0.05):
+    def __init__(self, queue_frames: int = 200, interval_s: float = 0.01):
         self.queue_frames = queue_frames
         self.interval_s = interval_s
         self.clients: set[asyncio.Queue] = set()
@@ -121,10 +122,12 @@ class LiveHub:
         self._pending: list[dict] = []
         self._loop: asyncio.AbstractEventLoop | None = None
         self._task: asyncio.Task | None = None
+        self._wake: asyncio.Event | None = None
         self.last_state: dict | None = None
 
     async def start(self):
         self._loop = asyncio.get_running_loop()
+        self._wake = asyncio.Event()
         self._task = asyncio.create_task(self._broadcast())
 
     async def stop(self):
@@ -142,9 +145,13 @@ class LiveHub:
         loop = self._loop
         if loop is not None and not loop.is_closed():
             try:
-                loop.call_soon_threadsafe(self._pending.append, event)
+                loop.call_soon_threadsafe(self._ingest, event)
             except RuntimeError:  # the loop is shutting down
                 pass
+
+    def _ingest(self, event: dict) -> None:
+        self._pending.append(event)
+        self._wake.set()
 
     def subscribe(self) -> asyncio.Queue:
         q: asyncio.Queue = asyncio.Queue(self.queue_frames)
@@ -163,7 +170,9 @@ class LiveHub:
 
     async def _broadcast(self):
         while True:
-            await asyncio.sleep(self.interval_s)
+            await self._wake.wait()
+            await asyncio.sleep(self.interval_s)  # let a burst of events share one frame
+            self._wake.clear()
             if not self._pending:
                 continue
             events, self._pending = self._pending, []

@@ -72,7 +72,8 @@ class WorkerConfig:
     pm_qos: bool = True
     """In real-time mode hold /dev/cpu_dma_latency at 0 us while the worker runs, so idle
     CPUs poll instead of halting: on a VM, waking a halted vCPU can take several ms."""
-    batch_s: float = 0.1
+    batch_s: float = 0.028
+    """s between sample batches to the parent: every tick keeps the live stream's latency low."""
     stats_s: float = 1.0
     ppid: int = field(default_factory=os.getpid)
 
@@ -149,7 +150,9 @@ class Worker:
         self.wake.set()
 
     def on_sample(self, row: tuple) -> None:
-        self.out.append(row)
+        # The wall-clock time the sample was taken travels with it, so consumers can measure
+        # how late it reaches them (the batch carries its last row's as ``wall``).
+        self.out.append((row, time.time()))
         if self._batch_ticks:
             self._rows_since_wake += 1
             if self._rows_since_wake >= self._batch_ticks:
@@ -169,19 +172,23 @@ class Worker:
     def flush(self, run_id_box: list) -> None:
         rows: list = []
         out = self.out
+        wall = None
         while out:
             item = out.popleft()
             if isinstance(item, tuple):
-                rows.append(item)
+                rows.append(item[0])
+                wall = item[1]
                 continue
             if rows:
-                self._send({"type": "samples", "run_id": run_id_box[0], "columns": list(COLUMNS), "rows": rows})
+                self._send({"type": "samples", "run_id": run_id_box[0], "columns": list(COLUMNS), "rows": rows,
+                            "wall": wall})
                 rows = []
             if item.get("run_id") is not None:
                 run_id_box[0] = item["run_id"]
             self._send(item)
         if rows:
-            self._send({"type": "samples", "run_id": run_id_box[0], "columns": list(COLUMNS), "rows": rows})
+            self._send({"type": "samples", "run_id": run_id_box[0], "columns": list(COLUMNS), "rows": rows,
+                        "wall": wall})
 
     def sender(self) -> None:
         run_id_box = [None]
