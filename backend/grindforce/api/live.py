@@ -31,6 +31,7 @@ import numpy as np
 
 from ..control import units
 from ..loop.runner import COLUMNS
+from ..loop.supervisor import nan_to_none
 from ..store import crud
 from ..store.models import RunStatus
 
@@ -64,16 +65,6 @@ def rows_to_channels(columns: list[str], rows: list[list]) -> dict[str, np.ndarr
     return out
 
 
-def _finite(x):
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_finite(v) for v in x]
-    return x
-
-
 class RunRecorder:
     """Keeps the database's run rows in step with the worker's events."""
 
@@ -94,11 +85,11 @@ class RunRecorder:
     def _finish(self, run_id: int, record: dict) -> None:
         state = record.get("state") or record.get("final_state")
         status = END_STATUS.get(state, RunStatus.faulted)
-        metrics = _finite(record.get("metrics")) or {}
+        metrics = nan_to_none(record.get("metrics")) or {}
         for key in ("lateness", "force_control_ticks", "rows", "retract", "duration_s", "stale_samples"):
             if key in record and key not in metrics:
-                metrics[key] = _finite(record[key])
-        fault = _finite(record.get("fault") or record.get("aborted"))
+                metrics[key] = nan_to_none(record[key])
+        fault = nan_to_none(record.get("fault") or record.get("aborted"))
         self.writer.flush(timeout=5.0)
         with self.sessions() as session:
             try:
@@ -177,7 +168,7 @@ class LiveHub:
                 continue
             events, self._pending = self._pending, []
             try:
-                text = self.frame(_finite(events))
+                text = self.frame(nan_to_none(events))
             except (TypeError, ValueError):
                 log.exception("could not encode a live frame")
                 continue

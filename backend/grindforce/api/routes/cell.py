@@ -8,11 +8,13 @@ import asyncio
 import math
 from typing import Any
 
+import numpy as np
 from fastapi import APIRouter, HTTPException, Request, WebSocket, status
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.concurrency import run_in_threadpool
 from starlette.websockets import WebSocketDisconnect
 
+from ...control import units
 from ...control.disturbances import Disturbance
 from ...control.laws.params import LawParams
 from ...control.profiles import Profile
@@ -23,6 +25,7 @@ from ...store import crud
 from ...store.models import Role, RunStatus
 from ...store.traces import read_trace
 from ..deps import EngineerDep, LimitsDep, OperatorDep, SessionDep, SettingsDep, ViewerDep, authenticate_websocket
+from ...loop.supervisor import nan_to_none
 from ..live import show_sample
 from ._common import AUTH, CONFLICT, INVALID, NOT_FOUND
 
@@ -154,9 +157,7 @@ async def start_run(body: RunStart, request: Request, actor: OperatorDep, sessio
         router_.contour_speed = spec.contour_speed
         scene = getattr(request.app.state, "scene", None)
         if scene is not None:
-            import numpy as np
-
-            s = np.linspace(0.0, spec.ticks * spec.contour_speed * 0.028, 200)
+            s = np.linspace(0.0, spec.ticks * spec.contour_speed * units.SAMPLE_PERIOD, 200)
             scene.set_contour(s, spec.disturbance.at(s))
     crud.start_run(session, run=run)
     started = await run_in_threadpool(sup.start_pass)
@@ -208,23 +209,13 @@ def cell_state(request: Request, actor: ViewerDep, settings: SettingsDep, limits
     run_id = sup.run_id
     return {**out, "state": sup.state, "legal_commands": sup.legal_commands, "alive": sup.alive, "worker_pid": sup.pid,
             "run_id": int(run_id) if run_id and str(run_id).isdigit() else run_id, "fault": sup.fault,
-            "stats": _clean(sup.stats)}
-
-
-def _clean(x):
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    return x
+            "stats": nan_to_none(sup.stats)}
 
 
 @router.get("/api/cell/stats", name="cell.stats")
 def cell_stats(request: Request, actor: ViewerDep):
     """Tick lateness of the current or last pass (p50, p99, max ms), overruns."""
-    return _clean(supervisor_of(request).stats)
+    return nan_to_none(supervisor_of(request).stats)
 
 
 @router.get("/api/cell/limits", name="cell.limits", response_model=SafetyLimits)
@@ -267,8 +258,6 @@ def replay(body: ReplayRequest, request: Request, actor: ViewerDep, session: Ses
     if trace.samples == 0:
         raise FieldError(("run_id",), "the run has no samples")
     t = trace.columns.get("t")
-    import numpy as np
-
     i = int(np.clip(np.searchsorted(t, body.t), 0, trace.samples - 1))
     sample = {c: float(v[i]) for c, v in trace.columns.items()}
     speed = (run.spec or {}).get("contour_speed", 8.89)
@@ -297,7 +286,7 @@ async def live(websocket: WebSocket):
         hello = {"type": "state", "state": sup.state if sup else "OFFLINE",
                  "legal": sup.legal_commands if sup else [], "fault": sup.fault if sup else None,
                  "run_id": sup.run_id if sup else None}
-        await websocket.send_text(hub.frame([_clean(hello)], advance=False))
+        await websocket.send_text(hub.frame([nan_to_none(hello)], advance=False))
 
         async def reader():
             while True:
