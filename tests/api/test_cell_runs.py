@@ -186,3 +186,29 @@ def test_system_identification_runs_and_its_fit_becomes_a_model(cell):
     assert listed["total"] >= 2 and listed["items"][0]["summary"]
     bad = cell.post("/api/sysid/experiments", {"kind": "frf", "study": {"output": "velocity"}}, role="engineer")
     assert bad.status_code == 422 and "output" in json.dumps(bad.json()["detail"])
+
+
+def test_a_worker_that_dies_mid_pass_faults_its_run(tmp_path, migrated_db):
+    """If the loop worker process is killed, its run ends faulted (cause worker_exit) with its samples kept."""
+    import os
+    import signal
+
+    shutil.copy(migrated_db, tmp_path / "gf.db")
+    c = start_console(create_app(make_settings(tmp_path, cell={"enabled": True})))
+    try:
+        r = c.post("/api/runs", {"spec": {"law": {"kind": "nonlinear"}, "profile": LONG}}, role="engineer")
+        assert r.status_code == 201, r.text
+        time.sleep(1.0)
+        pid = c.get("/api/cell").json()["worker_pid"]
+        os.kill(pid, signal.SIGKILL)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            run = c.get(f"/api/runs/{r.json()['id']}").json()
+            if run["status"] != "running":
+                break
+            time.sleep(0.1)
+        assert run["status"] == "faulted" and run["fault"]["cause"] == "worker_exit"
+        assert run["samples"] > 10
+        assert c.get("/api/cell").json()["alive"] is False
+    finally:
+        c.client.__exit__(None, None, None)

@@ -71,16 +71,40 @@ class RunRecorder:
     def __init__(self, sessions, trace_writer):
         self.sessions = sessions
         self.writer = trace_writer
+        self.current: int | None = None
+        """The run the worker is on (from its events), so a worker that dies can be recorded."""
 
     def handle(self, event: dict) -> None:
         kind = event.get("type")
+        if kind == "exit":
+            self._worker_gone(event)
+            return
         run_id = _run_id(event)
         if run_id is None:
             return
+        self.current = run_id
         if kind == "samples" and event.get("rows"):
             self.writer.write(run_id, rows_to_channels(event["columns"], event["rows"]))
         elif kind == "result":
             self._finish(run_id, event.get("record") or {})
+            self.current = None
+
+    def _worker_gone(self, event: dict) -> None:
+        """The worker process ended without a result for its run: the run faulted (its samples stay)."""
+        if self.current is None:
+            return
+        run_id, self.current = self.current, None
+        self.writer.flush(timeout=5.0)
+        with self.sessions() as session:
+            try:
+                run = crud.get_run(session, run_id=run_id)
+                if run.status in RunStatus.unfinished():
+                    crud.finish_run(session, run=run, status=RunStatus.faulted,
+                                    fault={"cause": "worker_exit", "exitcode": event.get("exitcode"),
+                                           "detail": "the loop worker process ended during the pass"})
+                    session.commit()
+            except Exception:
+                log.exception("could not record the loss of the worker for run %s", run_id)
 
     def _finish(self, run_id: int, record: dict) -> None:
         state = record.get("state") or record.get("final_state")
