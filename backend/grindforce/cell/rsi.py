@@ -1,0 +1,258 @@
+"""The console's end of KUKA RSI: a responder thread that answers every RSI cycle, and the 28 ms tick clock.
+
+The robot sends ``<Rob>`` every RSI cycle (4 or 12 ms) and must get a ``<Sen>``
+echoing its IPOC before the next one. The force loop runs at 28 ms, so a
+thread (:class:`RsiResponder`) answers every cycle while the loop thread sleeps
+in :meth:`RsiResponder.wait_tick`. Ticks are on the robot's time base: tick k
+is the first ``<Rob>`` whose IPOC (ms) is at least ``IPOC_0 + k * 28`` (every
+7th cycle at 4 ms), posted after that cycle's reply has gone out.
+
+Corrections are relative (RKorr is this cycle's increment, tool frame). The
+tick's absolute target u is spread over the cycles before the next tick:
+each reply sends ``(u - PosCorr.Z) / cycles_left``, where PosCorr is the
+correction the robot reports as applied, so an increment the robot dropped
+(a late reply) is sent again instead of being lost.
+
+Lateness is counted as RSI counts it: the robot's ``<Delay D=..>`` (late
+replies since RSI started); the pass' share of it above ``max_late_replies``
+raises CellError. Limits as RSI's correction objects would apply them: a
+target outside [lower, upper] mm or needing more than ``max_cycle_step_mm``
+per cycle is refused (CellError), never clipped silently.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+from . import rsi_framer as rf
+from ._link import RateMeter, check_total
+from .base import CellError, TickClock
+from .config import RsiConfig
+from .framing import FrameError, serial_distance
+from .transport import UdpTransport
+
+
+def ipoc_distance(newer: int, older: int) -> int:
+    return serial_distance(newer, older, 32)
+
+
+@dataclass
+class RsiStats:
+    robs: int = 0
+    replies: int = 0
+    bad_datagrams: int = 0
+    duplicates: int = 0
+    out_of_order: int = 0
+    late_replies: int = 0
+    """This pass, from the robot's Delay counter."""
+    limited_cycles: int = 0
+    """Cycles whose catch-up increment was held to max_cycle_step_mm (the rest follows next cycle)."""
+    ticks: int = 0
+    skipped_ticks: int = 0
+    max_reply_latency_us: float = 0.0
+
+
+class RsiResponder:
+    def __init__(self, transport: UdpTransport, config: RsiConfig):
+        self.transport = transport
+        self.config = config
+        self.cycle_ms = round(config.cycle_s * 1000)
+        self.period_ms = round(config.period_s * 1000)
+        self._cond = threading.Condition()
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.stats = RsiStats()
+        self.rate = RateMeter(256)
+        self.error: str | None = None
+        self.last: rf.Rob | None = None
+        self.last_time_ns: int | None = None
+        self._cmd = rf.CMD_NONE
+        self._reset_pass(active=False)
+
+    def _reset_pass(self, active: bool) -> None:
+        self.pass_active = active
+        self._ipoc0: int | None = None
+        self._late_base = 0
+        self._tick = -1  # newest tick posted by the responder
+        self._tick_time_ns = 0
+        self._tick_seen = -1  # newest tick returned by wait_tick
+        self._target = 0.0
+        self._plan_end: int | None = None
+        self._left_path: int | None = None
+
+    # -- the responder thread -----------------------------------------------
+    def start(self) -> None:
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="rsi-responder", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+            self._thread = None
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                item = self.transport.recv(0.05)
+                if item is not None:
+                    self._answer(*item)
+        except CellError as exc:
+            with self._cond:
+                self.error = str(exc)
+                self._cond.notify_all()
+
+    def _answer(self, data: bytes, addr) -> None:
+        now = time.monotonic_ns()
+        try:
+            rob = rf.decode_rob(data)
+        except FrameError:
+            self.stats.bad_datagrams += 1
+            return
+        with self._cond:
+            if self.last is not None:
+                gap = ipoc_distance(rob.ipoc, self.last.ipoc)
+                if gap <= 0:
+                    if gap == 0:
+                        self.stats.duplicates += 1
+                    else:
+                        self.stats.out_of_order += 1
+                    return  # answered already, or overtaken: the robot no longer waits for it
+            inc = self._increment(rob)
+            cmd = self._cmd
+            self.last, self.last_time_ns = rob, now
+        self.transport.send(rf.encode_sen(rf.Sen(rob.ipoc, (0.0, 0.0, inc, 0.0, 0.0, 0.0), cmd)), addr)
+        latency_us = (time.monotonic_ns() - now) / 1e3
+        with self._cond:
+            st = self.stats
+            st.robs += 1
+            st.replies += 1
+            st.max_reply_latency_us = max(st.max_reply_latency_us, latency_us)
+            self.rate.mark(now)
+            self._track_pass(rob, now)
+            self._cond.notify_all()
+
+    def _increment(self, rob: rf.Rob) -> float:
+        """This cycle's RKorr Z, mm: what is still missing of the target, over the cycles left."""
+        if not (self.pass_active and self._ipoc0 is not None and rob.state == rf.STATE_PATH):
+            return 0.0
+        remaining = self._target - rob.corr[2]
+        left = 1
+        if self._plan_end is not None:
+            left = max(1, math.ceil(ipoc_distance(self._plan_end, rob.ipoc) / self.cycle_ms))
+        inc = remaining / left
+        step = self.config.max_cycle_step_mm
+        if abs(inc) > step:
+            inc = math.copysign(step, inc)
+            self.stats.limited_cycles += 1
+        return inc
+
+    def _track_pass(self, rob: rf.Rob, now: int) -> None:
+        if not self.pass_active:
+            return
+        if self._ipoc0 is None:
+            if rob.state == rf.STATE_PATH:
+                self._ipoc0, self._late_base = rob.ipoc, rob.delay
+                self._tick, self._tick_time_ns = 0, now
+            return
+        if rob.state != rf.STATE_PATH and self._left_path is None:
+            self._left_path = rob.state
+        self.stats.late_replies = serial_distance(rob.delay, self._late_base, 32)
+        tick = ipoc_distance(rob.ipoc, self._ipoc0) // self.period_ms
+        if tick > self._tick:
+            self._tick, self._tick_time_ns = tick, now
+
+    # -- called by the loop thread ------------------------------------------
+    def approach(self) -> None:
+        """Command the approach; return once the robot is on the path (tick 0 posted)."""
+        with self._cond:
+            self._reset_pass(active=True)
+            self.stats.late_replies = self.stats.limited_cycles = 0
+            self.stats.ticks = self.stats.skipped_ticks = 0
+            self._cmd = rf.CMD_START
+            ok = self._cond.wait_for(lambda: self._ipoc0 is not None or self.error, self.config.start_timeout_s)
+            if self.error:
+                raise CellError(f"RSI: {self.error}")
+            if not ok:
+                self._cmd = rf.CMD_NONE
+                self.pass_active = False
+                raise CellError(f"RSI: robot not on the path within {self.config.start_timeout_s:g} s "
+                                f"({self._describe_last()})")
+
+    def wait_tick(self) -> int:
+        """Block until the next tick; return its lateness, ns. CellError if the link or the pass failed."""
+        cfg = self.config
+        with self._cond:
+            while True:
+                if self.error:
+                    raise CellError(f"RSI: {self.error}")
+                if not self.pass_active or self._ipoc0 is None:
+                    raise CellError("RSI: no pass running")
+                if self._left_path is not None:
+                    raise CellError(f"RSI: the robot left the path (state "
+                                    f"{rf.STATE_NAMES.get(self._left_path, self._left_path)})")
+                if self.stats.late_replies > cfg.max_late_replies:
+                    raise CellError(f"RSI: {self.stats.late_replies} late replies in this pass "
+                                    f"(allowed {cfg.max_late_replies})")
+                if self._tick > self._tick_seen:
+                    self.stats.skipped_ticks += self._tick - self._tick_seen - 1
+                    self.stats.ticks += 1
+                    self._tick_seen = self._tick
+                    return time.monotonic_ns() - self._tick_time_ns
+                silent_s = (time.monotonic_ns() - self.last_time_ns) / 1e9
+                if silent_s >= cfg.stall_timeout_s:
+                    raise CellError(f"RSI: no <Rob> for {silent_s * 1000:.0f} ms")
+                self._cond.wait(cfg.stall_timeout_s - silent_s)
+
+    def set_target(self, correction_mm: float) -> None:
+        """The absolute tool-z correction to reach by the next tick, mm; refused beyond the limits."""
+        cfg = self.config
+        u = check_total(correction_mm, cfg.lower_limit_mm, cfg.upper_limit_mm)
+        with self._cond:
+            if not self.pass_active or self._ipoc0 is None or self.last is None:
+                raise CellError("RSI: send() without a pass running")
+            plan_end = (self._ipoc0 + (self._tick_seen + 1) * self.period_ms) % 2**32
+            cycles = max(1, math.ceil(ipoc_distance(plan_end, self.last.ipoc) / self.cycle_ms) - 1)
+            per_cycle = abs(u - self.last.corr[2]) / cycles
+            if per_cycle > cfg.max_cycle_step_mm:
+                raise CellError(f"RSI: correction {u:.4f} mm needs {per_cycle:.4f} mm per cycle over {cycles} "
+                                f"cycle(s), above max_cycle_step_mm = {cfg.max_cycle_step_mm}: refused")
+            self._target, self._plan_end = u, plan_end
+
+    def depart(self) -> None:
+        """Command the retract; return once the robot reports it is idle (out of contact)."""
+        with self._cond:
+            self.pass_active = False
+            self._cmd = rf.CMD_DEPART
+            since = time.monotonic_ns()
+            ok = self._cond.wait_for(
+                lambda: self.error or (self.last is not None and self.last_time_ns > since
+                                       and self.last.state == rf.STATE_IDLE),
+                self.config.depart_timeout_s)
+            self._cmd = rf.CMD_NONE
+            if self.error:
+                raise CellError(f"RSI: {self.error}; retract not confirmed")
+            if not ok:
+                raise CellError(f"RSI: retract not confirmed within {self.config.depart_timeout_s:g} s "
+                                f"({self._describe_last()})")
+
+    def _describe_last(self) -> str:
+        if self.last is None:
+            return "no <Rob> received yet"
+        age = (time.monotonic_ns() - self.last_time_ns) / 1e6
+        return f"robot state {rf.STATE_NAMES.get(self.last.state, self.last.state)}, last <Rob> {age:.0f} ms ago"
+
+
+class RsiClock(TickClock):
+    """Ticks every ``period_s`` on the robot's IPOC time base."""
+
+    def __init__(self, responder: RsiResponder):
+        self._responder = responder
+        self.period_ns = int(round(responder.config.period_s * 1e9))
+
+    def wait(self) -> int:
+        return self._responder.wait_tick()

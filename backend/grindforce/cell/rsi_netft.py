@@ -1,0 +1,119 @@
+"""A KUKA arm under RSI with an ATI Net F/T sensor: the responder answers every RSI cycle, the loop runs at 28 ms."""
+
+from __future__ import annotations
+
+from . import netft_framer as nf
+from ._link import StaleGuard
+from .base import Cell, CellError, ForceSample, LinkHealth, TickClock
+from .config import AXIS_INDEX, RsiNetftCellConfig
+from .netft import NetFTSession
+from .rsi import RsiClock, RsiResponder
+from .transport import UdpTransport
+
+
+class RsiNetftCell(Cell):
+    name = "rsi_netft"
+
+    def __init__(self, config: RsiNetftCellConfig):
+        self.config = config
+        rc, sc = config.robot, config.sensor
+        self.robot = RsiResponder(UdpTransport((rc.listen_host, rc.listen_port)), rc)
+        self.sensor = NetFTSession(UdpTransport(("0.0.0.0", 0)), sc)
+        self._clock = RsiClock(self.robot)
+        self._guard = StaleGuard(sc.max_stale_samples, "Net F/T")
+        self._axis = AXIS_INDEX[sc.normal_axis]
+        self._connected = False
+        self.status_faults = 0
+
+    @property
+    def rsi_address(self) -> tuple[str, int]:
+        """Where the robot must send (the real port when listen_port is 0)."""
+        return self.robot.transport.address
+
+    def connect(self) -> None:
+        try:
+            self.robot.transport.open()
+            self.sensor.transport.open()
+            self.robot.start()
+            self.sensor.start()
+        except CellError:
+            self.close()
+            raise
+        self._connected = True
+
+    def tare(self) -> None:
+        self.sensor.bias()
+
+    def approach(self) -> None:
+        self._guard = StaleGuard(self.config.sensor.max_stale_samples, "Net F/T")
+        self.sensor.poll()  # records from before the pass
+        self.robot.approach()
+
+    def clock(self) -> TickClock:
+        return self._clock
+
+    def read_force(self) -> ForceSample:
+        records = self.sensor.poll()
+        if not records:
+            rec = self.sensor.wait_record(self.config.sensor.sample_timeout_s)
+            records = [rec] if rec is not None else []
+        faulted = [r for r in records if r.status]
+        if faulted:
+            self.status_faults += len(faulted)
+            raise CellError(f"Net F/T status 0x{faulted[-1].status:08x}: reading refused")
+        if not records:
+            return self._guard.stale("no new record")
+        rec = records[-1]
+        sc = self.config.sensor
+        wrench = [c / sc.counts_per_force for c in rec.counts[:3]] + [c / sc.counts_per_torque for c in rec.counts[3:]]
+        return self._guard.good(ForceSample(
+            force=sc.normal_sign * wrench[self._axis], timestamp_ns=self.sensor.last_time_ns,
+            sequence=rec.rdt_sequence, extra={"wrench": wrench, "ft_sequence": rec.ft_sequence},
+        ))
+
+    def send(self, correction_mm: float) -> None:
+        self.robot.set_target(correction_mm)
+
+    def depart(self) -> None:
+        self.robot.depart()
+
+    def close(self) -> None:
+        if self.sensor.transport.is_open:
+            try:
+                self.sensor.stop()
+            except CellError:
+                pass
+        self.robot.stop()
+        self.robot.transport.close()
+        self.sensor.transport.close()
+        self._connected = False
+
+    def health(self) -> LinkHealth:
+        rs, ss = self.robot.stats, self.sensor.stats
+        last = self.robot.last
+        return LinkHealth(
+            connected=self._connected and self.robot.error is None,
+            cycle_rate_hz=self.robot.rate.hz,
+            late_replies=rs.late_replies,
+            dropped_samples=ss.duplicates + ss.out_of_order + ss.bad_datagrams + ss.lost,
+            last_sample_age_s=self._guard.age_s(),
+            detail={
+                "rsi_state": None if last is None else last.state,
+                "rsi_delay_total": None if last is None else last.delay,
+                "ticks": rs.ticks,
+                "skipped_ticks": rs.skipped_ticks,
+                "limited_cycles": rs.limited_cycles,
+                "rob_duplicates": rs.duplicates,
+                "rob_out_of_order": rs.out_of_order,
+                "rob_bad_datagrams": rs.bad_datagrams,
+                "max_reply_latency_us": rs.max_reply_latency_us,
+                "netft_records": ss.records,
+                "netft_duplicates": ss.duplicates,
+                "netft_out_of_order": ss.out_of_order,
+                "netft_lost": ss.lost,
+                "netft_bad_datagrams": ss.bad_datagrams,
+                "netft_status_faults": self.status_faults,
+                "stale_ticks": self._guard.total,
+                "error": self.robot.error,
+            },
+        )

@@ -1,0 +1,116 @@
+"""The thesis' cell: a PUMA 560 under VAL-II ALTER with an Astek FS6 sensor on the flange (section 6.1).
+
+The robot paces the loop (:meth:`ValiiAstekCell.clock`): each ALTER interrupt is
+one tick; at it the console polls the sensor once, the law computes u, and the
+reply carries u rounded to whole counts (0.03125 mm) along tool z.
+"""
+
+from __future__ import annotations
+
+
+from ..control import units
+from . import astek_framer as af
+from ._link import StaleGuard, check_total
+from .astek import AstekSession
+from .base import Cell, CellError, ForceSample, LinkHealth, TickClock
+from .config import AXIS_INDEX, ValiiAstekCellConfig
+from .transport import SerialTransport
+from .valii import AlterSession
+
+
+class AlterClock(TickClock):
+    """Ticks on the robot's ALTER interrupts."""
+
+    def __init__(self, session: AlterSession, period_s: float):
+        self._session = session
+        self.period_ns = int(round(period_s * 1e9))
+
+    def wait(self) -> int:
+        _, lateness = self._session.next_request()
+        return lateness
+
+
+class ValiiAstekCell(Cell):
+    name = "valii_astek"
+
+    def __init__(self, config: ValiiAstekCellConfig):
+        self.config = config
+        rc, sc = config.robot, config.sensor
+        self.robot = AlterSession(SerialTransport(rc.port, rc.baudrate), rc)
+        self.sensor = AstekSession(SerialTransport(sc.port, sc.baudrate), sc)
+        self._clock = AlterClock(self.robot, rc.period_s)
+        self._guard = StaleGuard(sc.max_stale_samples, "Astek")
+        self._axis = AXIS_INDEX[sc.normal_axis]
+        self._connected = False
+
+    def connect(self) -> None:
+        try:
+            self.robot.transport.open()
+            self.sensor.transport.open()
+            self.sensor.set_filter(self.config.sensor.filter_hz)
+        except CellError:
+            self.close()
+            raise
+        self._connected = True
+
+    def tare(self) -> None:
+        self.sensor.bias()
+
+    def approach(self) -> None:
+        self._guard = StaleGuard(self.config.sensor.max_stale_samples, "Astek")
+        self.robot.start_pass()
+
+    def clock(self) -> TickClock:
+        return self._clock
+
+    def read_force(self) -> ForceSample:
+        got = self.sensor.query()
+        if got is None:
+            return self._guard.stale(f"no answer within {self.config.sensor.sample_timeout_s * 1000:.0f} ms")
+        sample, t_ns = got
+        if sample.status:
+            raise CellError(f"Astek status 0x{sample.status:02x} ({af.status_text(sample.status)}): reading refused")
+        sc = self.config.sensor
+        counts = sample.counts()
+        wrench = [c / sc.counts_per_newton for c in counts[:3]] + [c / sc.counts_per_newton_metre for c in counts[3:]]
+        cycle = self.robot.current.cycle if self.robot.current is not None else None
+        return self._guard.good(ForceSample(
+            force=sc.normal_sign * wrench[self._axis], timestamp_ns=t_ns, sequence=sample.sequence,
+            extra={"wrench": wrench, "cycle": cycle},
+        ))
+
+    def send(self, correction_mm: float) -> None:
+        rc = self.config.robot
+        u = check_total(correction_mm, rc.lower_limit_mm, rc.upper_limit_mm)
+        self.robot.reply(round(u / units.MM_PER_COUNT))
+
+    def depart(self) -> None:
+        self.robot.depart()
+
+    def close(self) -> None:
+        self.robot.transport.close()
+        self.sensor.transport.close()
+        self._connected = False
+
+    def health(self) -> LinkHealth:
+        rs, ss = self.robot.stats, self.sensor.stats
+        return LinkHealth(
+            connected=self._connected,
+            cycle_rate_hz=self.robot.rate.hz,
+            late_replies=rs.late_cycles,
+            dropped_samples=ss.timeouts + ss.late_answers + ss.bad_frames,
+            last_sample_age_s=self._guard.age_s(),
+            detail={
+                "mode": self.config.robot.mode,
+                "alter_active": self.robot.active,
+                "cycles": rs.cycles,
+                "skipped_requests": rs.skipped_requests,
+                "duplicate_requests": rs.duplicate_requests,
+                "robot_bad_frames": rs.bad_frames,
+                "sensor_timeouts": ss.timeouts,
+                "sensor_late_answers": ss.late_answers,
+                "sensor_bad_frames": ss.bad_frames,
+                "sensor_status_faults": ss.status_faults,
+                "stale_ticks": self._guard.total,
+            },
+        )

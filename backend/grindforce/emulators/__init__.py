@@ -1,0 +1,4 @@
+"""Protocol emulators of real cells, each with the core's plant behind it (see docs/hardware.md).
+
+Run one with ``grindforce emulate valii|rsi|netft``; tests start them as processes.
+"""

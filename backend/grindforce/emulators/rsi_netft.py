@@ -1,0 +1,333 @@
+"""A KUKA arm under RSI and an ATI Net F/T sensor over UDP on loopback, one plant, one thread.
+
+Every RSI cycle (4 or 12 ms) the robot: handles the sensor's RDT requests,
+samples the plant (on the path; out of contact otherwise), streams the Net F/T
+record of that force, sends ``<Rob>`` to the console and waits ``reply_window``
+s for the ``<Sen>`` with the same IPOC. A reply that is missing, late or carries
+another IPOC is a late reply (``<Delay>`` + 1) and no correction that cycle;
+more than ``rsi_timeout`` late replies in a row during a pass stop RSI (the robot
+halts and goes silent, as a KRC does on that error). RKorr Z is added to the
+applied correction (relative mode), refused beyond the robot's own limits with
+an error stop.
+
+The plant's delay is the spec's (ticks of 28 ms) in RSI cycles: 4 ticks = 28
+cycles at 4 ms, so at tick boundaries the emulated cell matches the pure
+simulator.
+
+Faults (``LINK:KIND@CYCLE[:COUNT]``, RSI cycles of the pass): robot
+``silence`` (no <Rob>), ``late`` (replies ignored), ``malformed``, ``duplicate``
+(<Rob> sent twice), ``reorder`` (a <Rob> held back and sent after the next one);
+sensor ``stop`` (no records), ``duplicate``, ``reorder``, ``malformed``,
+``status`` (status word 0x80000000 ... set).
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+from ..cell import netft_framer as nf
+from ..cell import rsi_framer as rf
+from ..cell.framing import FrameError
+from ._common import FaultPlan, PlantDriver, SensorFrontEnd, Ticker, emit
+
+FAULTS = {
+    "robot": ("silence", "late", "malformed", "duplicate", "reorder"),
+    "sensor": ("stop", "duplicate", "reorder", "malformed", "status"),
+}
+STATUS_FAULT = 0x80020000
+"""Status word of the ``status`` fault: the error bit and one gauge bit set."""
+
+
+class NetFTSensor:
+    """The RDT side: answers requests on its UDP socket, streams a record when :meth:`publish` is called."""
+
+    def __init__(self, front: SensorFrontEnd, faults: FaultPlan, *, host: str = "127.0.0.1", port: int = 0,
+                 counts_per_force: float = nf.COUNTS_PER_FORCE, counts_per_torque: float = nf.COUNTS_PER_TORQUE):
+        self.front = front
+        self.faults = faults
+        self.cpf, self.cpt = counts_per_force, counts_per_torque
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((host, port))
+        self.sock.setblocking(False)
+        self.client = None
+        self.remaining = 0  # records still to send; -1 = endless
+        self.rdt_sequence = 0
+        self.ft_sequence = 0
+        self._held: bytes | None = None
+        self.summary = {"records": 0, "biases": 0, "requests": 0, "bad_requests": 0}
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return self.sock.getsockname()
+
+    def poll_requests(self) -> None:
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(2048)
+            except (BlockingIOError, ConnectionRefusedError):
+                return
+            try:
+                req = nf.decode_request(data)
+            except FrameError:
+                self.summary["bad_requests"] += 1
+                continue
+            self.summary["requests"] += 1
+            if req.command == nf.CMD_START_STREAMING:
+                self.client, self.remaining = addr, (req.sample_count or -1)
+            elif req.command == nf.CMD_STOP:
+                self.remaining = 0
+                emit("netft_stopped")
+            elif req.command == nf.CMD_SET_SOFTWARE_BIAS:
+                self.front.zero()
+                self.summary["biases"] += 1
+
+    def _record(self, index: int) -> bytes:
+        w = self.front.reading()
+        counts = tuple(round(v * (self.cpf if i < 3 else self.cpt)) for i, v in enumerate(w))
+        counts = tuple(max(-(2**31), min(2**31 - 1, c)) for c in counts)
+        status = STATUS_FAULT if self.faults.active("sensor", "status", index) else 0
+        self.rdt_sequence = (self.rdt_sequence + 1) % 2**32
+        return nf.encode_record(nf.Record(self.rdt_sequence, self.ft_sequence, status, counts))
+
+    def publish(self, index: int) -> None:
+        """One conversion; streamed if a client asked. ``index``: the pass' cycle (-1 outside a pass)."""
+        self.ft_sequence = (self.ft_sequence + 1) % 2**32
+        if self.client is None or self.remaining == 0:
+            return
+        active = self.faults.active
+        if active("sensor", "stop", index):
+            return
+        data = self._record(index)
+        if active("sensor", "malformed", index):
+            data = data[:20]
+        out = [data]
+        if active("sensor", "duplicate", index):
+            out.append(data)
+        if active("sensor", "reorder", index) and self._held is None:
+            self._held, out = data, []
+        elif self._held is not None:
+            out.append(self._held)  # the held record arrives after a newer one
+            self._held = None
+        for d in out:
+            self._send(d)
+        if self.remaining > 0:
+            self.remaining -= 1
+
+    def _send(self, data: bytes) -> None:
+        try:
+            self.sock.sendto(data, self.client)
+            self.summary["records"] += 1
+        except OSError:
+            pass
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class RsiNetftEmulator:
+    def __init__(self, plant: PlantDriver, console: tuple[str, int], *, cycle: float = 0.004,
+                 reply_window: float | None = None, path_cycles: int = 1_000_000, approach_cycles: int = 10,
+                 depart_cycles: int = 10, rsi_timeout: int = 100, max_step_mm: float = 5.0,
+                 limit_mm: float = 50.0, faults: FaultPlan | None = None, netft_port: int = 0,
+                 counts_per_force: float = nf.COUNTS_PER_FORCE, counts_per_torque: float = nf.COUNTS_PER_TORQUE):
+        self.plant = plant
+        self.console = console
+        self.cycle = cycle
+        self.cycle_ms = round(cycle * 1000)
+        self.reply_window = 0.9 * cycle if reply_window is None else reply_window
+        if not 0 < self.reply_window < cycle:
+            raise ValueError("reply_window must be between 0 and the RSI cycle")
+        self.path_cycles = path_cycles
+        self.approach_cycles = approach_cycles
+        self.depart_cycles = depart_cycles
+        self.rsi_timeout = rsi_timeout
+        self.max_step_mm = max_step_mm
+        self.limit_mm = limit_mm
+        self.faults = faults or FaultPlan()
+        self.front = SensorFrontEnd()
+        self.netft = NetFTSensor(self.front, self.faults, port=netft_port, counts_per_force=counts_per_force,
+                                 counts_per_torque=counts_per_torque)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self._stop = threading.Event()
+        self._ticker = Ticker(cycle)
+        self.state = rf.STATE_IDLE
+        self.stopped: str | None = None
+        self.ipoc = 4_000_000
+        self.delay = 0
+        self.consecutive_late = 0
+        self.connected = False
+        self.korr = 0.0
+        self.index = -1  # cycle of the pass, -1 outside one
+        self.countdown = 0
+        self.last_cmd = rf.CMD_NONE
+        self._held: bytes | None = None
+        self.summary = {"passes": 0, "cycles": 0, "late_replies": 0, "stale_replies": 0, "departs": []}
+
+    def endpoints(self) -> dict:
+        return {"netft_port": self.netft.address[1], "rsi_source_port": self.sock.getsockname()[1],
+                "console": f"{self.console[0]}:{self.console[1]}", "cycle_ms": self.cycle_ms}
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def serve(self) -> None:
+        self._ticker.restart()
+        while not self._stop.is_set():
+            if self.stopped:
+                self.netft.poll_requests()
+                self.netft.publish(-1)
+                self._ticker.sleep()
+                continue
+            self._cycle()
+            self._ticker.sleep()
+
+    def close(self) -> None:
+        self.sock.close()
+        self.netft.close()
+
+    # -- one RSI cycle ------------------------------------------------------
+    def _cycle(self) -> None:
+        start = time.monotonic()
+        j = self.index
+        self.netft.poll_requests()
+        on_path = self.state == rf.STATE_PATH
+        self.front.force = self.plant.sample() if on_path else 0.0
+        self.netft.publish(j)
+        rob = rf.encode_rob(rf.Rob(self.ipoc, self.state, self.delay, (0.0, 0.0, self.korr, 0.0, 0.0, 0.0)))
+        active = self.faults.active
+        if not active("robot", "silence", j):
+            if active("robot", "malformed", j):
+                rob = rob[: len(rob) // 2]
+            out = [rob]
+            if active("robot", "duplicate", j):
+                out.append(rob)
+            if active("robot", "reorder", j) and self._held is None:
+                self._held, out = rob, []
+            elif self._held is not None:
+                out.append(self._held)
+                self._held = None
+            for d in out:
+                self.sock.sendto(d, self.console)
+        sen = self._wait_reply(start + self.reply_window, ignore=active("robot", "late", j))
+        self.summary["cycles"] += 1
+        if sen is None:
+            if self.connected:
+                self.delay += 1
+                self.consecutive_late += 1
+                self.summary["late_replies"] += 1
+        else:
+            self.connected = True
+            self.consecutive_late = 0
+            self._command(sen.cmd)
+            if on_path:
+                self._correct(sen.corr[2])
+        if on_path:
+            self.plant.apply(self.korr)
+            self.index += 1
+        self._advance()
+        if self.consecutive_late > self.rsi_timeout:
+            if self.state == rf.STATE_IDLE:
+                self.connected, self.consecutive_late = False, 0  # wait for a sensor to answer again
+            else:
+                self._error_stop(f"{self.consecutive_late} late replies in a row (timeout {self.rsi_timeout})")
+        self.ipoc = (self.ipoc + self.cycle_ms) % 2**32
+
+    def _wait_reply(self, deadline: float, ignore: bool) -> rf.Sen | None:
+        got = None
+        while (remaining := deadline - time.monotonic()) > 0 and got is None:
+            self.sock.settimeout(remaining)
+            try:
+                data, _ = self.sock.recvfrom(65535)
+            except (TimeoutError, socket.timeout, ConnectionRefusedError, BlockingIOError):
+                continue
+            try:
+                sen = rf.decode_sen(data)
+            except FrameError:
+                self.summary["stale_replies"] += 1
+                continue
+            if sen.ipoc != self.ipoc or ignore:
+                self.summary["stale_replies"] += 1
+                continue
+            got = sen
+        return got
+
+    def _command(self, cmd: int) -> None:
+        if cmd == self.last_cmd:
+            return
+        self.last_cmd = cmd
+        if cmd == rf.CMD_START and self.state == rf.STATE_IDLE:
+            self.state, self.countdown = rf.STATE_APPROACH, self.approach_cycles
+        elif cmd == rf.CMD_DEPART and self.state in (rf.STATE_APPROACH, rf.STATE_PATH):
+            self._begin_depart("command")
+
+    def _correct(self, inc: float) -> None:
+        if abs(inc) > self.max_step_mm:
+            self._error_stop(f"correction {inc:.4f} mm in one cycle beyond {self.max_step_mm} mm")
+            return
+        if abs(self.korr + inc) > self.limit_mm:
+            self._error_stop(f"total correction {self.korr + inc:.4f} mm beyond +-{self.limit_mm} mm")
+            return
+        self.korr += inc
+
+    def _advance(self) -> None:
+        if self.state == rf.STATE_APPROACH:
+            self.countdown -= 1
+            if self.countdown <= 0:
+                self.plant.start_pass()
+                self.state, self.korr, self.index = rf.STATE_PATH, 0.0, 0
+                emit("path")
+        elif self.state == rf.STATE_PATH and self.index >= self.path_cycles:
+            self._begin_depart("end_of_path")
+        elif self.state == rf.STATE_DEPART:
+            self.countdown -= 1
+            if self.countdown <= 0:
+                self.state = rf.STATE_IDLE
+
+    def _begin_depart(self, reason: str) -> None:
+        self.summary["passes"] += 1
+        self.summary["departs"].append(reason)
+        emit("departed", reason=reason, cycles=max(self.index, 0), delay=self.delay)
+        self.state, self.countdown, self.index = rf.STATE_DEPART, self.depart_cycles, -1
+
+    def _error_stop(self, reason: str) -> None:
+        self.stopped = reason
+        emit("rsi_stopped", reason=reason, state=rf.STATE_NAMES.get(self.state, self.state))
+
+    def final_summary(self) -> dict:
+        return {**self.summary, "state": rf.STATE_NAMES.get(self.state, self.state), "stopped": self.stopped,
+                "delay": self.delay, "korr": self.korr, "netft": self.netft.summary}
+
+
+class NetFTEmulator:
+    """A Net F/T alone, streaming a constant load at ``rate_hz``."""
+
+    def __init__(self, force: float = 0.0, rate_hz: float = 1000.0, port: int = 0, faults: FaultPlan | None = None,
+                 counts_per_force: float = nf.COUNTS_PER_FORCE, counts_per_torque: float = nf.COUNTS_PER_TORQUE):
+        self.front = SensorFrontEnd()
+        self.front.force = force
+        self.netft = NetFTSensor(self.front, faults or FaultPlan(), port=port, counts_per_force=counts_per_force,
+                                 counts_per_torque=counts_per_torque)
+        self._ticker = Ticker(1.0 / rate_hz)
+        self._stop = threading.Event()
+
+    def endpoints(self) -> dict:
+        return {"netft_port": self.netft.address[1]}
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def serve(self) -> None:
+        self._ticker.restart()
+        while not self._stop.is_set():
+            self.netft.poll_requests()
+            self.netft.publish(self.netft.summary["records"])
+            self._ticker.sleep()
+
+    def close(self) -> None:
+        self.netft.close()
+
+    def final_summary(self) -> dict:
+        return self.netft.summary
