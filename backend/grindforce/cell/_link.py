@@ -6,7 +6,9 @@ import collections
 import math
 import time
 
-from .base import CellError, ForceSample
+from typing import Callable
+
+from .base import CellError, ForceSample, TickClock
 
 
 class RateMeter:
@@ -71,3 +73,36 @@ def check_total(correction_mm: float, lower_mm: float, upper_mm: float) -> float
     if not lower_mm <= u <= upper_mm:
         raise CellError(f"correction {u:.4f} mm outside the link's limits [{lower_mm}, {upper_mm}] mm: refused")
     return u
+
+
+class RobotClock(TickClock):
+    """Ticks when the robot says so (its interrupt, its cycle counter).
+
+    ``wait`` never raises: when the tick does not come (link silent, robot off the
+    path, too many late cycles) it returns the time it waited and keeps the
+    CellError, which the cell raises from the next ``read_force`` (see
+    :meth:`raise_failure`), the call every worker guards.
+
+    Args:
+        next_tick: Blocks until the robot's next tick; returns its lateness, ns.
+        period_s: The tick period, s.
+    """
+
+    def __init__(self, next_tick: Callable[[], int], period_s: float):
+        self._next_tick = next_tick
+        self.period_ns = int(round(period_s * 1e9))
+        self.failure: CellError | None = None
+
+    def wait(self) -> int:
+        started = time.monotonic_ns()
+        try:
+            lateness = self._next_tick()
+        except CellError as exc:
+            self.failure = exc
+            return time.monotonic_ns() - started
+        self.failure = None
+        return lateness
+
+    def raise_failure(self) -> None:
+        if self.failure is not None:
+            raise self.failure

@@ -12,8 +12,8 @@ from typing import Annotated, Literal, Union
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ..control import units
-from ..control.spec import PlantSpec
 from . import astek_framer, netft_framer, rsi_framer, valii_framer
+from .simulated import SimulatedCellOptions
 
 Axis = Literal["fx", "fy", "fz"]
 AXIS_INDEX = {"fx": 0, "fy": 1, "fz": 2}
@@ -106,10 +106,10 @@ class NetFTConfig(_ForceAxis):
 
 
 class SimulatedCellConfig(_Model):
-    """The simulated plant of the core, paced by the worker's deadline clock."""
+    """The core's simulated plant (the run spec's plant and disturbance), paced by the worker's clock."""
 
     kind: Literal["simulated"] = "simulated"
-    plant: PlantSpec = Field(default_factory=PlantSpec)
+    options: SimulatedCellOptions = Field(default_factory=SimulatedCellOptions)
 
 
 class ValiiAstekCellConfig(_Model):

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 from . import rsi_framer as rf
 from ._link import RateMeter, check_total
-from .base import CellError, TickClock
+from .base import CellError
 from .config import RsiConfig
 from .framing import FrameError, serial_distance
 from .transport import UdpTransport
@@ -167,14 +167,19 @@ class RsiResponder:
             self._tick, self._tick_time_ns = tick, now
 
     # -- called by the loop thread ------------------------------------------
-    def approach(self) -> None:
-        """Command the approach; return once the robot is on the path (tick 0 posted)."""
+    def approach(self, stop=None) -> None:
+        """Command the approach; return once the robot is on the path (tick 0 posted), or once ``stop`` is set."""
+        deadline = time.monotonic() + self.config.start_timeout_s
         with self._cond:
             self._reset_pass(active=True)
             self.stats.late_replies = self.stats.limited_cycles = 0
             self.stats.ticks = self.stats.skipped_ticks = 0
             self._cmd = rf.CMD_START
-            ok = self._cond.wait_for(lambda: self._ipoc0 is not None or self.error, self.config.start_timeout_s)
+            ok = False
+            while not ok and (remaining := deadline - time.monotonic()) > 0:
+                if stop is not None and stop.is_set():
+                    return
+                ok = self._cond.wait_for(lambda: self._ipoc0 is not None or self.error, min(remaining, 0.05))
             if self.error:
                 raise CellError(f"RSI: {self.error}")
             if not ok:
@@ -240,19 +245,12 @@ class RsiResponder:
                 raise CellError(f"RSI: retract not confirmed within {self.config.depart_timeout_s:g} s "
                                 f"({self._describe_last()})")
 
+    def idle(self) -> bool:
+        """The robot reports it is at home, out of contact, and no pass is running."""
+        return not self.pass_active and self.last is not None and self.last.state == rf.STATE_IDLE
+
     def _describe_last(self) -> str:
         if self.last is None:
             return "no <Rob> received yet"
         age = (time.monotonic_ns() - self.last_time_ns) / 1e6
         return f"robot state {rf.STATE_NAMES.get(self.last.state, self.last.state)}, last <Rob> {age:.0f} ms ago"
-
-
-class RsiClock(TickClock):
-    """Ticks every ``period_s`` on the robot's IPOC time base."""
-
-    def __init__(self, responder: RsiResponder):
-        self._responder = responder
-        self.period_ns = int(round(responder.config.period_s * 1e9))
-
-    def wait(self) -> int:
-        return self._responder.wait_tick()

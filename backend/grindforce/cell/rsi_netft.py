@@ -3,23 +3,24 @@
 from __future__ import annotations
 
 from . import netft_framer as nf
-from ._link import StaleGuard
+from ._link import RobotClock, StaleGuard
 from .base import Cell, CellError, ForceSample, LinkHealth, TickClock
 from .config import AXIS_INDEX, RsiNetftCellConfig
 from .netft import NetFTSession
-from .rsi import RsiClock, RsiResponder
+from .rsi import RsiResponder
 from .transport import UdpTransport
 
 
 class RsiNetftCell(Cell):
     name = "rsi_netft"
+    retract_ticks = 0  # depart() returns once the robot reports it is back out of contact
 
     def __init__(self, config: RsiNetftCellConfig):
         self.config = config
         rc, sc = config.robot, config.sensor
         self.robot = RsiResponder(UdpTransport((rc.listen_host, rc.listen_port)), rc)
         self.sensor = NetFTSession(UdpTransport(("0.0.0.0", 0)), sc)
-        self._clock = RsiClock(self.robot)
+        self._clock = RobotClock(self.robot.wait_tick, rc.period_s)
         self._guard = StaleGuard(sc.max_stale_samples, "Net F/T")
         self._axis = AXIS_INDEX[sc.normal_axis]
         self._connected = False
@@ -44,15 +45,16 @@ class RsiNetftCell(Cell):
     def tare(self) -> None:
         self.sensor.bias()
 
-    def approach(self) -> None:
+    def approach(self, stop=None) -> None:
         self._guard = StaleGuard(self.config.sensor.max_stale_samples, "Net F/T")
         self.sensor.poll()  # records from before the pass
-        self.robot.approach()
+        self.robot.approach(stop)
 
     def clock(self) -> TickClock:
         return self._clock
 
     def read_force(self) -> ForceSample:
+        self._clock.raise_failure()
         records = self.sensor.poll()
         if not records:
             rec = self.sensor.wait_record(self.config.sensor.sample_timeout_s)
@@ -76,6 +78,10 @@ class RsiNetftCell(Cell):
 
     def depart(self) -> None:
         self.robot.depart()
+
+    def in_contact(self) -> bool | None:
+        """False while the robot reports it is idle at home; None while a pass may touch."""
+        return False if self.robot.idle() else None
 
     def close(self) -> None:
         if self.sensor.transport.is_open:

@@ -84,21 +84,29 @@ class AlterSession:
                     self.end_of_path, self.active = True, False
             # a console message echoed back, or another unexpected message: ignore
 
-    def _wait_event(self, codes: set[int], timeout: float, what: str) -> vf.RobotEvent:
+    def _wait_event(self, codes: set[int], timeout: float, what: str, stop=None) -> vf.RobotEvent | None:
+        """The first event with one of ``codes``; None if ``stop`` was set first; CellError on timeout."""
         deadline = time.monotonic() + timeout
         while True:
             while self._events:
                 ev = self._events.pop(0)
                 if ev.code in codes:
                     return ev
+            if stop is not None and stop.is_set():
+                return None
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 raise CellError(f"VAL-II: no answer to {what} within {timeout:g} s")
             self._pump(min(remaining, 0.05))
 
     # -- a pass -------------------------------------------------------------
-    def start_pass(self) -> None:
-        """Command the approach and ALTER; return once the robot reports ALTER active."""
+    def start_pass(self, stop=None) -> None:
+        """Command the approach and ALTER; return once the robot reports ALTER active.
+
+        Args:
+            stop: A threading.Event; if it is set first, return with ALTER not active
+                (call :meth:`depart` next).
+        """
         self.transport.discard_input()
         self._decoder.reset()
         self._requests.clear()
@@ -108,12 +116,16 @@ class AlterSession:
         self.current, self._late_base, self._answered = None, None, True
         self.end_of_path = False
         self.transport.write(vf.encode(vf.ConsoleCommand(vf.CMD_START, self.mode)))
-        ev = self._wait_event({vf.EVT_ALTER_ON, vf.EVT_REFUSED}, self.config.start_timeout_s, "START")
+        self.departed = False  # from now on the robot may be moving: depart() must confirm the retract
+        ev = self._wait_event({vf.EVT_ALTER_ON, vf.EVT_REFUSED}, self.config.start_timeout_s, "START", stop)
+        if ev is None:
+            return
         if ev.code == vf.EVT_REFUSED:
+            self.departed = True  # it never left
             raise CellError(f"VAL-II refused START: {vf.REFUSED_NAMES.get(ev.arg, f'reason {ev.arg}')}")
         if ev.arg != self.mode:
             raise CellError(f"VAL-II runs ALTER mode {ev.arg}, the console is set to {self.config.mode}")
-        self.active, self.departed = True, False
+        self.active = True
 
     def next_request(self) -> tuple[vf.AlterRequest, int]:
         """The newest ALTER request, blocking until one arrives; returns it and its lateness, ns.
@@ -153,11 +165,11 @@ class AlterSession:
         """The newest buffered request after the current one (repeats and old ones dropped)."""
         newest = None
         for req, t in self._requests:
-            if self.current is not None and serial_distance(req.cycle, self.current.cycle, 16) <= 0:
+            ref = newest[0] if newest is not None else self.current
+            if ref is not None and serial_distance(req.cycle, ref.cycle, 16) <= 0:
                 self.stats.duplicate_requests += 1
                 continue
-            if newest is None or serial_distance(req.cycle, newest[0].cycle, 16) > 0:
-                newest = (req, t)
+            newest = (req, t)
         self._requests.clear()
         if newest is not None and self.current is not None:
             self.stats.skipped_requests += serial_distance(newest[0].cycle, self.current.cycle, 16) - 1

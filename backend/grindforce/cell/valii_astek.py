@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from ..control import units
 from . import astek_framer as af
-from ._link import StaleGuard, check_total
+from ._link import RobotClock, StaleGuard, check_total
 from .astek import AstekSession
 from .base import Cell, CellError, ForceSample, LinkHealth, TickClock
 from .config import AXIS_INDEX, ValiiAstekCellConfig
@@ -18,27 +18,16 @@ from .transport import SerialTransport
 from .valii import AlterSession
 
 
-class AlterClock(TickClock):
-    """Ticks on the robot's ALTER interrupts."""
-
-    def __init__(self, session: AlterSession, period_s: float):
-        self._session = session
-        self.period_ns = int(round(period_s * 1e9))
-
-    def wait(self) -> int:
-        _, lateness = self._session.next_request()
-        return lateness
-
-
 class ValiiAstekCell(Cell):
     name = "valii_astek"
+    retract_ticks = 0  # depart() returns once VAL-II reports DEPARTS done
 
     def __init__(self, config: ValiiAstekCellConfig):
         self.config = config
         rc, sc = config.robot, config.sensor
         self.robot = AlterSession(SerialTransport(rc.port, rc.baudrate), rc)
         self.sensor = AstekSession(SerialTransport(sc.port, sc.baudrate), sc)
-        self._clock = AlterClock(self.robot, rc.period_s)
+        self._clock = RobotClock(lambda: self.robot.next_request()[1], rc.period_s)
         self._guard = StaleGuard(sc.max_stale_samples, "Astek")
         self._axis = AXIS_INDEX[sc.normal_axis]
         self._connected = False
@@ -56,14 +45,15 @@ class ValiiAstekCell(Cell):
     def tare(self) -> None:
         self.sensor.bias()
 
-    def approach(self) -> None:
+    def approach(self, stop=None) -> None:
         self._guard = StaleGuard(self.config.sensor.max_stale_samples, "Astek")
-        self.robot.start_pass()
+        self.robot.start_pass(stop)
 
     def clock(self) -> TickClock:
         return self._clock
 
     def read_force(self) -> ForceSample:
+        self._clock.raise_failure()
         got = self.sensor.query()
         if got is None:
             return self._guard.stale(f"no answer within {self.config.sensor.sample_timeout_s * 1000:.0f} ms")
@@ -86,6 +76,10 @@ class ValiiAstekCell(Cell):
 
     def depart(self) -> None:
         self.robot.depart()
+
+    def in_contact(self) -> bool | None:
+        """False once VAL-II has reported the retract (or before any pass); None while a pass may touch."""
+        return False if self.robot.departed else None
 
     def close(self) -> None:
         self.robot.transport.close()

@@ -164,7 +164,8 @@ class RsiNetftEmulator:
         self.countdown = 0
         self.last_cmd = rf.CMD_NONE
         self._held: bytes | None = None
-        self.summary = {"passes": 0, "cycles": 0, "late_replies": 0, "stale_replies": 0, "departs": []}
+        self.summary = {"passes": 0, "cycles": 0, "late_replies": 0, "replies": 0, "stale_replies": 0,
+                        "departs": []}
 
     def endpoints(self) -> dict:
         return {"netft_port": self.netft.address[1], "rsi_source_port": self.sock.getsockname()[1],
@@ -243,6 +244,7 @@ class RsiNetftEmulator:
                 data, _ = self.sock.recvfrom(65535)
             except (TimeoutError, socket.timeout, ConnectionRefusedError, BlockingIOError):
                 continue
+            self.summary["replies"] += 1
             try:
                 sen = rf.decode_sen(data)
             except FrameError:

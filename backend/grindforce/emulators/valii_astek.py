@@ -67,7 +67,7 @@ class ValiiAstekEmulator:
         self.offset = 0
         self.sequence = 0
         self.filter_hz = 240
-        self.summary = {"passes": 0, "cycles": 0, "late_cycles": 0, "stale_replies": 0, "queries": 0,
+        self.summary = {"passes": 0, "cycles": 0, "late_cycles": 0, "replies": 0, "stale_replies": 0, "queries": 0,
                         "biases": 0, "departs": []}
 
     # -- running ------------------------------------------------------------
@@ -102,6 +102,9 @@ class ValiiAstekEmulator:
 
     def _idle(self, decoder) -> None:
         for msg in decoder.feed(self.robot_port.read(0.05)):
+            if isinstance(msg, vf.AlterReply):
+                self.summary["replies"] += 1
+                self.summary["stale_replies"] += 1
             if isinstance(msg, vf.ConsoleCommand) and msg.code == vf.CMD_START:
                 if msg.arg != self.mode:
                     self._send_event(vf.EVT_REFUSED, vf.REFUSED_MODE)
@@ -140,6 +143,7 @@ class ValiiAstekEmulator:
         while (remaining := deadline - time.monotonic()) > 0 and not applied:
             for msg in decoder.feed(self.robot_port.read(remaining)):
                 if isinstance(msg, vf.AlterReply):
+                    self.summary["replies"] += 1
                     if sent and not applied and msg.cycle == k % 65536 and not active("robot", "late", k):
                         self.offset = self.offset + msg.dz if self.mode == vf.MODE_CUMULATIVE else msg.dz
                         applied = True

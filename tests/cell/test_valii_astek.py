@@ -1,0 +1,121 @@
+"""VAL-II ALTER + Astek FS6 against their emulator (a separate process on two real ptys), through the loop's runner.
+
+Tolerance: with no late cycle the emulated pass is simulate()'s pass to float
+rounding (the emulator's plant is the core's, ALTER carries whole counts and
+the sensor 0.1 N, as the spec's quantize_counts and sensor_resolution do). Timing
+jitter on a shared machine can make a reply miss the robot's window; each such
+cycle delays one increment by one tick, so we allow |y - y_sim| <= 1 N at any
+tick, 0.2 N RMS, and the tracking RMS error within 0.1 N of the simulator's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import Pass, thesis_like_spec
+
+from grindforce.control.simulate import simulate
+
+QUANTIZED = {"quantize_counts": True, "sensor_resolution": 0.1}
+
+
+def config(emu, **robot):
+    return {"kind": "valii_astek", "robot": {"port": emu.ready["robot_port"], **robot},
+            "sensor": {"port": emu.ready["sensor_port"]}}
+
+
+def assert_tracks_simulation(p: Pass, spec):
+    sim = simulate(spec)
+    y = p.force_control("y")
+    assert y.size == sim.y.size
+    diff = y - sim.y
+    assert np.max(np.abs(diff)) <= 1.0
+    assert np.sqrt(np.mean(diff**2)) <= 0.2
+    assert abs(p.record["metrics"]["rms_error"] - sim.metrics["rms_error"]) <= 0.1
+
+
+@pytest.mark.parametrize("mode", ["cumulative", "non_cumulative"])
+def test_full_pass_tracks_the_simulator(emulator, spec_file, mode):
+    spec = thesis_like_spec(150, plant=QUANTIZED)
+    emu = emulator("valii", "--spec", spec_file(spec), "--mode", mode)
+    p = Pass(config(emu, mode=mode), spec)
+    summary = emu.finish()
+    assert p.state == "COMPLETE", p.fault
+    assert_tracks_simulation(p, spec)
+    assert p.retracted() and p.cell.in_contact() is False
+    h = p.cell.health()
+    assert h.cycle_rate_hz > 0 and h.last_sample_age_s is not None
+    # one answer per request the console saw, except the NOALTER tick the retract replaced
+    assert summary["replies"] == h.detail["cycles"] - 1
+    assert summary["biases"] == 1 and summary["filter_hz"] == 60
+    assert summary["departs"] == ["command"] and summary["alter"] is False
+    u = p.force_control("u")
+    assert summary["offset_counts"] == round(u[-1] / 0.03125)  # the robot applied the last correction
+
+
+def test_recoverable_faults_leave_the_pass_complete(emulator, spec_file):
+    spec = thesis_like_spec(60, plant=QUANTIZED)
+    faults = ["robot:checksum@10", "robot:malformed@20", "robot:duplicate@30:3", "robot:late@40",
+              "sensor:checksum@12", "sensor:malformed@22", "sensor:late@32"]
+    emu = emulator("valii", "--spec", spec_file(spec), *[a for f in faults for a in ("--fault", f)])
+    p = Pass(config(emu, max_late_cycles=20), spec)
+    summary = emu.finish()
+    assert p.state == "COMPLETE", p.fault
+    h = p.cell.health()
+    d = h.detail
+    assert h.late_replies >= 3  # the two lost requests and the ignored reply: no correction in those cycles
+    assert d["robot_bad_frames"] >= 2 and d["skipped_requests"] >= 2
+    assert d["duplicate_requests"] == 3
+    assert summary["replies"] == d["cycles"] - 1  # duplicates were not answered twice
+    assert d["sensor_bad_frames"] >= 2 and d["sensor_late_answers"] == 1 and d["stale_ticks"] == 3
+    assert_tracks_simulation(p, spec)
+    assert p.retracted()
+
+
+@pytest.mark.parametrize("fault,message", [
+    ("robot:silence@10:40", "no ALTER request"),
+    ("robot:late@10:10", "late cycles"),
+    ("sensor:stop@10:0", "Astek: no answer"),
+    ("sensor:status@10", "Astek status 0x01"),
+])
+def test_a_fault_trips_and_retracts(emulator, spec_file, fault, message):
+    spec = thesis_like_spec(40)
+    emu = emulator("valii", "--spec", spec_file(spec), "--fault", fault)
+    p = Pass(config(emu), spec)
+    summary = emu.finish()
+    assert p.state == "FAULTED"
+    assert p.fault["cause"] == "cell_error" and message in p.fault["message"]
+    assert 10 <= p.fault["tick"] < 40
+    assert p.retracted() and p.cell.in_contact() is False
+    assert summary["departs"] == ["command"] and summary["alter"] is False
+
+
+def test_mode_mismatch_is_refused_at_the_approach(emulator, spec_file):
+    spec = thesis_like_spec(20)
+    emu = emulator("valii", "--spec", spec_file(spec), "--mode", "cumulative")
+    p = Pass(config(emu, mode="non_cumulative"), spec)
+    summary = emu.finish()
+    assert p.state == "FAULTED" and p.fault["tick"] == -1
+    assert "other ALTER mode" in p.fault["message"]
+    assert p.retracted() and summary["passes"] == 0
+
+
+def test_end_of_path_before_the_pass_ends(emulator, spec_file):
+    spec = thesis_like_spec(40)
+    emu = emulator("valii", "--spec", spec_file(spec), "--path-cycles", "15")
+    p = Pass(config(emu), spec)
+    summary = emu.finish()
+    assert p.state == "FAULTED" and "end of path" in p.fault["message"]
+    assert p.retracted() and summary["departs"] == ["end_of_path"]
+
+
+def test_a_late_console_costs_cycles_not_a_lasting_offset(emulator, spec_file):
+    """Cumulative mode: a lost increment is sent again, so u as applied catches up with u as computed."""
+    spec = thesis_like_spec(60, plant=QUANTIZED)
+    emu = emulator("valii", "--spec", spec_file(spec), "--fault", "robot:late@20:3")
+    p = Pass(config(emu, max_late_cycles=10), spec)
+    summary = emu.finish()
+    assert p.state == "COMPLETE", p.fault
+    assert p.cell.health().late_replies >= 3
+    u = p.force_control("u")
+    assert summary["offset_counts"] == round(u[-1] / 0.03125)
