@@ -143,3 +143,23 @@ class Pass:
 
     def retracted(self) -> bool:
         return self.runner.retracted and self.record["retract"]["depart_error"] is None
+
+
+def assert_tracks_simulation(p: Pass, spec: RunSpec, *, clean: bool, exact_atol: float):
+    """The pass' measured force against simulate()'s for the same spec (see the test modules for the tolerance).
+
+    ``clean``: the link reported no late or skipped cycle, so the emulated cell ran the
+    simulator's timeline and must give its forces to ``exact_atol`` N.
+    """
+    from grindforce.control.simulate import simulate
+
+    sim = simulate(spec)
+    y = p.force_control("y")
+    assert y.size == sim.y.size
+    diff = np.abs(y - sim.y)
+    info = f"max {diff.max():.3g} N at tick {int(diff.argmax())}, health {p.cell.health()}"
+    if clean:
+        assert diff.max() <= exact_atol, info
+    assert np.median(diff) <= 0.1, info
+    assert np.mean(diff > 1.0) <= 0.05, info
+    assert abs(p.record["metrics"]["rms_error"] - sim.metrics["rms_error"]) <= 0.3, info

@@ -1,22 +1,25 @@
 """VAL-II ALTER + Astek FS6 against their emulator (a separate process on two real ptys), through the loop's runner.
 
-Tolerance: with no late cycle the emulated pass is simulate()'s pass to float
-rounding (the emulator's plant is the core's, ALTER carries whole counts and
-the sensor 0.1 N, as the spec's quantize_counts and sensor_resolution do). Timing
-jitter on a shared machine can make a reply miss the robot's window; each such
-cycle delays one increment by one tick, so we allow |y - y_sim| <= 1 N at any
-tick, 0.2 N RMS, and the tracking RMS error within 0.1 N of the simulator's.
+Tolerance: with no late or skipped cycle the emulated pass is simulate()'s pass
+to 1e-9 N (the emulator's plant is the core's, ALTER carries whole counts and the
+sensor 0.1 N, as the spec's quantize_counts and sensor_resolution do). The robot
+does not wait: on a loaded machine a reply can miss its window (that increment
+arrives a tick later) or the console can fall a whole cycle behind (it answers
+the newest request, and the commands in flight then reach the work one tick
+sooner than the law assumes: a transient of up to a tick's force change). So
+otherwise we require the median |y - y_sim| <= 0.1 N, |y - y_sim| > 1 N at no
+more than 5 % of the ticks, and the tracking RMS error within 0.3 N of the
+simulator's.
 """
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
-from conftest import Pass, thesis_like_spec
-
-from grindforce.control.simulate import simulate
+from conftest import Pass, assert_tracks_simulation, thesis_like_spec
 
 QUANTIZED = {"quantize_counts": True, "sensor_resolution": 0.1}
+TRACKING = {"max_late_cycles": 100}
+"""Tracking tests tolerate jitter on a loaded machine; the late-cycle limit has its own tests."""
 
 
 def config(emu, **robot):
@@ -24,24 +27,19 @@ def config(emu, **robot):
             "sensor": {"port": emu.ready["sensor_port"]}}
 
 
-def assert_tracks_simulation(p: Pass, spec):
-    sim = simulate(spec)
-    y = p.force_control("y")
-    assert y.size == sim.y.size
-    diff = y - sim.y
-    assert np.max(np.abs(diff)) <= 1.0
-    assert np.sqrt(np.mean(diff**2)) <= 0.2
-    assert abs(p.record["metrics"]["rms_error"] - sim.metrics["rms_error"]) <= 0.1
+def clean(p: Pass) -> bool:
+    h = p.cell.health()
+    return h.late_replies == 0 and h.detail["skipped_requests"] == 0
 
 
 @pytest.mark.parametrize("mode", ["cumulative", "non_cumulative"])
 def test_full_pass_tracks_the_simulator(emulator, spec_file, mode):
     spec = thesis_like_spec(150, plant=QUANTIZED)
     emu = emulator("valii", "--spec", spec_file(spec), "--mode", mode)
-    p = Pass(config(emu, mode=mode), spec)
+    p = Pass(config(emu, mode=mode, **TRACKING), spec)
     summary = emu.finish()
     assert p.state == "COMPLETE", p.fault
-    assert_tracks_simulation(p, spec)
+    assert_tracks_simulation(p, spec, clean=clean(p), exact_atol=1e-9)
     assert p.retracted() and p.cell.in_contact() is False
     h = p.cell.health()
     assert h.cycle_rate_hz > 0 and h.last_sample_age_s is not None
@@ -58,7 +56,7 @@ def test_recoverable_faults_leave_the_pass_complete(emulator, spec_file):
     faults = ["robot:checksum@10", "robot:malformed@20", "robot:duplicate@30:3", "robot:late@40",
               "sensor:checksum@12", "sensor:malformed@22", "sensor:late@32"]
     emu = emulator("valii", "--spec", spec_file(spec), *[a for f in faults for a in ("--fault", f)])
-    p = Pass(config(emu, max_late_cycles=20), spec)
+    p = Pass(config(emu, **TRACKING), spec)
     summary = emu.finish()
     assert p.state == "COMPLETE", p.fault
     h = p.cell.health()
@@ -68,25 +66,25 @@ def test_recoverable_faults_leave_the_pass_complete(emulator, spec_file):
     assert d["duplicate_requests"] == 3
     assert summary["replies"] == d["cycles"] - 1  # duplicates were not answered twice
     assert d["sensor_bad_frames"] >= 2 and d["sensor_late_answers"] == 1 and d["stale_ticks"] == 3
-    assert_tracks_simulation(p, spec)
+    assert_tracks_simulation(p, spec, clean=False, exact_atol=1e-9)
     assert p.retracted()
 
 
-@pytest.mark.parametrize("fault,message", [
-    ("robot:silence@10:40", "no ALTER request"),
-    ("robot:late@10:10", "late cycles"),
-    ("sensor:stop@10:0", "Astek: no answer"),
-    ("sensor:status@10", "Astek status 0x01"),
+@pytest.mark.parametrize("fault,message,robot", [
+    ("robot:silence@10:40", "no ALTER request", TRACKING),
+    ("robot:late@10:10", "late cycles", {"max_late_cycles": 5}),
+    ("sensor:stop@10:0", "Astek: no answer", TRACKING),
+    ("sensor:status@10", "Astek status 0x01", TRACKING),
 ])
-def test_a_fault_trips_and_retracts(emulator, spec_file, fault, message):
+def test_a_fault_trips_and_retracts(emulator, spec_file, fault, message, robot):
     spec = thesis_like_spec(40)
     emu = emulator("valii", "--spec", spec_file(spec), "--fault", fault)
-    p = Pass(config(emu), spec)
+    p = Pass(config(emu, **robot), spec)
     summary = emu.finish()
     assert p.state == "FAULTED"
     assert p.fault["cause"] == "cell_error" and message in p.fault["message"]
-    assert 10 <= p.fault["tick"] < 40
-    assert p.retracted() and p.cell.in_contact() is False
+    assert 10 <= p.fault["tick"] < 40, p.fault
+    assert p.retracted() and p.cell.in_contact() is False, (p.fault, p.record["retract"], summary)
     assert summary["departs"] == ["command"] and summary["alter"] is False
 
 
@@ -113,7 +111,7 @@ def test_a_late_console_costs_cycles_not_a_lasting_offset(emulator, spec_file):
     """Cumulative mode: a lost increment is sent again, so u as applied catches up with u as computed."""
     spec = thesis_like_spec(60, plant=QUANTIZED)
     emu = emulator("valii", "--spec", spec_file(spec), "--fault", "robot:late@20:3")
-    p = Pass(config(emu, max_late_cycles=10), spec)
+    p = Pass(config(emu, **TRACKING), spec)
     summary = emu.finish()
     assert p.state == "COMPLETE", p.fault
     assert p.cell.health().late_replies >= 3
