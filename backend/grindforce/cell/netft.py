@@ -27,7 +27,7 @@ class NetFTStats:
     bad_datagrams: int = 0
     foreign_datagrams: int = 0
     lost: int = 0
-    """Gaps in rdt_sequence (records the network lost)."""
+    """Gaps in rdt_sequence at arrival (records lost, or overtaken and then dropped as out of order)."""
 
 
 class NetFTSession:

@@ -55,6 +55,8 @@ class NetFTSensor:
         self.remaining = 0  # records still to send; -1 = endless
         self.rdt_sequence = 0
         self.ft_sequence = 0
+        self.streamed = 0
+        """Records streamed since the last start request (the standalone emulator's fault index)."""
         self._held: bytes | None = None
         self.summary = {"records": 0, "biases": 0, "requests": 0, "bad_requests": 0}
 
@@ -75,7 +77,7 @@ class NetFTSensor:
                 continue
             self.summary["requests"] += 1
             if req.command == nf.CMD_START_STREAMING:
-                self.client, self.remaining = addr, (req.sample_count or -1)
+                self.client, self.remaining, self.streamed = addr, (req.sample_count or -1), 0
             elif req.command == nf.CMD_STOP:
                 self.remaining = 0
                 emit("netft_stopped")
@@ -91,11 +93,19 @@ class NetFTSensor:
         self.rdt_sequence = (self.rdt_sequence + 1) % 2**32
         return nf.encode_record(nf.Record(self.rdt_sequence, self.ft_sequence, status, counts))
 
-    def publish(self, index: int) -> None:
-        """One conversion; streamed if a client asked. ``index``: the pass' cycle (-1 outside a pass)."""
+    def publish(self, index: int | None = None) -> None:
+        """One conversion; streamed if a client asked.
+
+        Args:
+            index: What fault cycles count: the pass' RSI cycle (-1 outside a pass), or
+                None for the records streamed since the start request.
+        """
         self.ft_sequence = (self.ft_sequence + 1) % 2**32
         if self.client is None or self.remaining == 0:
             return
+        if index is None:
+            index = self.streamed
+        self.streamed += 1
         active = self.faults.active
         if active("sensor", "stop", index):
             return
@@ -325,7 +335,7 @@ class NetFTEmulator:
         self._ticker.restart()
         while not self._stop.is_set():
             self.netft.poll_requests()
-            self.netft.publish(self.netft.summary["records"])
+            self.netft.publish()
             self._ticker.sleep()
 
     def close(self) -> None:
