@@ -82,6 +82,12 @@ class RsiConfig(_CorrectionLimits):
     stall_timeout_s: float = Field(0.05, gt=0, le=10, description="no <Rob> for this long: link down, s")
     start_timeout_s: float = Field(30.0, gt=0, le=600, description="approach to PSTART, s")
     depart_timeout_s: float = Field(30.0, gt=0, le=600, description="retract, s")
+    gil_switch_interval_s: float | None = Field(
+        0.0005, gt=0, le=0.1,
+        description="while connected, sys.setswitchinterval: how long another Python thread may hold the "
+                    "interpreter before the responder gets it (Python's default 5 ms exceeds a 4 ms RSI cycle); "
+                    "None leaves it alone",
+    )
 
     @model_validator(mode="after")
     def _whole_ms(self):

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from . import netft_framer as nf
+import sys
+
 from ._link import RobotClock, StaleGuard
 from .base import Cell, CellError, ForceSample, LinkHealth, TickClock
 from .config import AXIS_INDEX, RsiNetftCellConfig
@@ -25,6 +26,7 @@ class RsiNetftCell(Cell):
         self._axis = AXIS_INDEX[sc.normal_axis]
         self._connected = False
         self.status_faults = 0
+        self._saved_switch_interval: float | None = None
 
     @property
     def rsi_address(self) -> tuple[str, int]:
@@ -32,6 +34,9 @@ class RsiNetftCell(Cell):
         return self.robot.transport.address
 
     def connect(self) -> None:
+        if self.config.robot.gil_switch_interval_s is not None and self._saved_switch_interval is None:
+            self._saved_switch_interval = sys.getswitchinterval()
+            sys.setswitchinterval(self.config.robot.gil_switch_interval_s)
         try:
             self.robot.transport.open()
             self.sensor.transport.open()
@@ -93,6 +98,9 @@ class RsiNetftCell(Cell):
         self.robot.transport.close()
         self.sensor.transport.close()
         self._connected = False
+        if self._saved_switch_interval is not None:
+            sys.setswitchinterval(self._saved_switch_interval)
+            self._saved_switch_interval = None
 
     def health(self) -> LinkHealth:
         rs, ss = self.robot.stats, self.sensor.stats
