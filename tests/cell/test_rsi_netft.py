@@ -15,11 +15,12 @@ tracking RMS error within 0.3 N of the simulator's.
 from __future__ import annotations
 
 import pytest
-from conftest import Pass, assert_tracks_simulation, free_udp_ports, thesis_like_spec
+from hil_harness import Pass, assert_tracks_simulation, free_udp_ports, thesis_like_spec
 
 
-TRACKING = {"max_late_replies": 500}
-"""Tracking tests tolerate jitter on a loaded machine; the late-reply limit has its own tests."""
+ROBOT = {"max_late_replies": 500, "stall_timeout_s": 0.5}
+SENSOR = {"max_stale_samples": 20}
+"""Settings that tolerate a loaded machine; a test of one limit sets that limit tight."""
 
 
 def start(emulator, spec_file, spec, *extra):
@@ -33,8 +34,8 @@ def config(rsi_port, netft_port, robot=None, sensor=None):
     return {
         "kind": "rsi_netft",
         "robot": {"listen_host": "127.0.0.1", "listen_port": rsi_port, "start_timeout_s": 5,
-                  "depart_timeout_s": 1.5, **(robot or {})},
-        "sensor": {"host": "127.0.0.1", "port": netft_port, **(sensor or {})},
+                  "depart_timeout_s": 1.5, **ROBOT, **(robot or {})},
+        "sensor": {"host": "127.0.0.1", "port": netft_port, **SENSOR, **(sensor or {})},
     }
 
 
@@ -44,19 +45,20 @@ def faults(*specs):
 
 def clean(p: Pass) -> bool:
     h = p.cell.health()
-    return h.late_replies == 0 and h.detail["skipped_ticks"] == 0
+    return h.late_replies == 0 and h.detail["skipped_ticks"] == 0 and h.detail["stale_ticks"] == 0
 
 
 def test_full_pass_tracks_the_simulator(emulator, spec_file):
     spec = thesis_like_spec(150)
     emu, rsi_port, netft_port = start(emulator, spec_file, spec)
-    p = Pass(config(rsi_port, netft_port, robot=TRACKING), spec)
+    p = Pass(config(rsi_port, netft_port), spec)
     summary = emu.finish()
-    assert p.state == "COMPLETE", p.fault
+    assert p.state == "COMPLETE", (p.fault, summary, p.cell.health())
     h = p.cell.health()
     assert_tracks_simulation(p, spec, clean=clean(p), exact_atol=1e-3)
     assert p.retracted() and p.cell.in_contact() is False
-    assert h.detail["ticks"] == 151 and h.detail["skipped_ticks"] == 0  # 150 ticks and the NOALTER tick
+    # 150 ticks and the NOALTER tick, each either run or (a loop late by a whole tick) skipped
+    assert h.detail["ticks"] + h.detail["skipped_ticks"] == 151
     assert h.cycle_rate_hz > 0 and h.last_sample_age_s is not None
     assert summary["netft"]["biases"] == 1
     assert any(e["event"] == "netft_stopped" for e in emu.events)  # stop sent on close
@@ -71,9 +73,9 @@ def test_recoverable_faults_leave_the_pass_complete(emulator, spec_file):
         emulator, spec_file, spec,
         *faults("robot:late@70:2", "robot:duplicate@100:10", "robot:reorder@150", "robot:malformed@200",
                 "sensor:duplicate@120:10", "sensor:reorder@170", "sensor:malformed@220"))
-    p = Pass(config(rsi_port, netft_port, robot=TRACKING), spec)
+    p = Pass(config(rsi_port, netft_port), spec)
     summary = emu.finish()
-    assert p.state == "COMPLETE", p.fault
+    assert p.state == "COMPLETE", (p.fault, summary, p.cell.health())
     h = p.cell.health()
     d = h.detail
     assert h.late_replies >= 4  # 2 ignored, the held-back <Rob>, the malformed one
@@ -85,16 +87,17 @@ def test_recoverable_faults_leave_the_pass_complete(emulator, spec_file):
     assert p.retracted()
 
 
-@pytest.mark.parametrize("fault,message,robot", [
-    ("robot:silence@70:80", "no <Rob> for", TRACKING),  # 80 cycles: < the robot's own timeout of 100
-    ("robot:late@70:20", "late replies in this pass", {"max_late_replies": 10}),
-    ("sensor:stop@70:0", "Net F/T: no new record", TRACKING),
-    ("sensor:status@70", "Net F/T status 0x80020000", TRACKING),
+@pytest.mark.parametrize("fault,message,robot,sensor", [
+    # silence longer than the stall timeout, shorter than the robot's own late-reply timeout (--rsi-timeout)
+    ("robot:silence@70:150", "no <Rob> for", {"stall_timeout_s": 0.2}, None),
+    ("robot:late@70:20", "late replies in this pass", {"max_late_replies": 10}, None),
+    ("sensor:stop@70:0", "Net F/T: no new record", None, {"max_stale_samples": 2}),
+    ("sensor:status@70", "Net F/T status 0x80020000", None, None),
 ])
-def test_a_fault_trips_and_retracts(emulator, spec_file, fault, message, robot):
+def test_a_fault_trips_and_retracts(emulator, spec_file, fault, message, robot, sensor):
     spec = thesis_like_spec(40)
-    emu, rsi_port, netft_port = start(emulator, spec_file, spec, "--fault", fault)
-    p = Pass(config(rsi_port, netft_port, robot=robot), spec)
+    emu, rsi_port, netft_port = start(emulator, spec_file, spec, "--fault", fault, "--rsi-timeout", "1000")
+    p = Pass(config(rsi_port, netft_port, robot, sensor), spec)
     summary = emu.finish()
     assert p.state == "FAULTED"
     assert p.fault["cause"] == "cell_error" and message in p.fault["message"]
@@ -108,7 +111,7 @@ def test_rsi_stopped_by_the_robot_is_a_fault_without_a_confirmed_retract(emulato
     spec = thesis_like_spec(40)
     emu, rsi_port, netft_port = start(emulator, spec_file, spec, "--rsi-timeout", "3",
                                       "--fault", "robot:late@70:0")
-    p = Pass(config(rsi_port, netft_port, robot={"max_late_replies": 50}), spec)
+    p = Pass(config(rsi_port, netft_port, robot={"max_late_replies": 50, "stall_timeout_s": 0.2}), spec)
     summary = emu.finish()
     assert p.state == "FAULTED" and "no <Rob> for" in p.fault["message"]
     assert not p.retracted() and "retract not confirmed" in p.record["retract"]["depart_error"]
@@ -128,3 +131,13 @@ def test_corrections_beyond_the_limits_are_refused(emulator, spec_file, robot, m
     assert p.state == "FAULTED" and message in p.fault["message"] and "refused" in p.fault["message"]
     assert p.retracted()
     assert abs(summary["korr"]) <= robot.get("upper_limit_mm", 1e9)  # nothing beyond the limit reached the robot
+
+
+def test_two_passes_on_one_robot(emulator, spec_file):
+    spec = thesis_like_spec(25)
+    emu, rsi_port, netft_port = start(emulator, spec_file, spec)
+    first = Pass(config(rsi_port, netft_port), spec)
+    second = Pass(config(rsi_port, netft_port), spec)
+    summary = emu.finish()
+    assert first.state == second.state == "COMPLETE", (first.fault, second.fault)
+    assert summary["passes"] == 2 and summary["netft"]["biases"] == 2

@@ -199,6 +199,8 @@ class Ticker:
     def __init__(self, period: float):
         self.period = period
         self.next = time.monotonic()
+        self.max_lateness = 0.0
+        """The latest this emulator woke up after a deadline, s (it is a process on a shared machine too)."""
 
     def restart(self) -> None:
         self.next = time.monotonic()
@@ -207,6 +209,7 @@ class Ticker:
         """Sleep to the next deadline; return it (monotonic s)."""
         self.next += self.period
         now = time.monotonic()
+        self.max_lateness = max(self.max_lateness, now - self.next)
         if now - self.next > 2 * self.period:
             self.next = now
         elif self.next > now:

@@ -309,7 +309,8 @@ class RsiNetftEmulator:
         emit("rsi_stopped", reason=reason, state=rf.STATE_NAMES.get(self.state, self.state))
 
     def final_summary(self) -> dict:
-        return {**self.summary, "state": rf.STATE_NAMES.get(self.state, self.state), "stopped": self.stopped,
+        return {**self.summary, "max_lateness_ms": round(self._ticker.max_lateness * 1e3, 3),
+                "state": rf.STATE_NAMES.get(self.state, self.state), "stopped": self.stopped,
                 "delay": self.delay, "korr": self.korr, "netft": self.netft.summary}
 
 

@@ -11,7 +11,7 @@ plus fixed offsets (gravity), minus the bias, in counts.
 Faults (``LINK:KIND@CYCLE[:COUNT]``, cycles of the pass, COUNT 0 = to the end):
 robot ``silence`` (no request), ``late`` (replies ignored), ``checksum``,
 ``malformed``, ``duplicate`` (request sent twice); sensor ``stop`` (no answer),
-``late`` (answer after 3 x the console's usual timeout), ``checksum``,
+``late`` (answer after ``sensor_late_s``, 30 ms), ``checksum``,
 ``malformed``, ``status`` (overload bit set).
 """
 
@@ -225,4 +225,5 @@ class ValiiAstekEmulator:
                     port.write(af.encode(af.Ack(af.TYPE_FILTER, af.ACK_OK if ok else af.ACK_BAD_ARGUMENT)))
 
     def final_summary(self) -> dict:
-        return {**self.summary, "alter": self.alter, "offset_counts": self.offset, "filter_hz": self.filter_hz}
+        return {**self.summary, "max_lateness_ms": round(self._ticker.max_lateness * 1e3, 3), "alter": self.alter,
+                "offset_counts": self.offset, "filter_hz": self.filter_hz}
