@@ -25,6 +25,7 @@ class RsiNetftCell(Cell):
         self._guard = StaleGuard(sc.max_stale_samples, "Net F/T")
         self._axis = AXIS_INDEX[sc.normal_axis]
         self._connected = False
+        self._departed = False  # depart() called: later sends are ignored (the Cell contract)
         self.status_faults = 0
         self._saved_switch_interval: float | None = None
 
@@ -53,6 +54,7 @@ class RsiNetftCell(Cell):
     def approach(self, stop=None) -> None:
         self._guard = StaleGuard(self.config.sensor.max_stale_samples, "Net F/T")
         self.sensor.poll()  # records from before the pass
+        self._departed = False
         self.robot.approach(stop)
 
     def clock(self) -> TickClock:
@@ -79,9 +81,12 @@ class RsiNetftCell(Cell):
         ))
 
     def send(self, correction_mm: float) -> None:
+        if self._departed:
+            return
         self.robot.set_target(correction_mm)
 
     def depart(self) -> None:
+        self._departed = True
         self.robot.depart()
 
     def in_contact(self) -> bool | None:

@@ -31,6 +31,7 @@ class ValiiAstekCell(Cell):
         self._guard = StaleGuard(sc.max_stale_samples, "Astek")
         self._axis = AXIS_INDEX[sc.normal_axis]
         self._connected = False
+        self._departed = False  # depart() called: later sends are ignored (the Cell contract)
 
     def connect(self) -> None:
         try:
@@ -47,6 +48,7 @@ class ValiiAstekCell(Cell):
 
     def approach(self, stop=None) -> None:
         self._guard = StaleGuard(self.config.sensor.max_stale_samples, "Astek")
+        self._departed = False
         self.robot.start_pass(stop)
 
     def clock(self) -> TickClock:
@@ -70,11 +72,14 @@ class ValiiAstekCell(Cell):
         ))
 
     def send(self, correction_mm: float) -> None:
+        if self._departed:
+            return
         rc = self.config.robot
         u = check_total(correction_mm, rc.lower_limit_mm, rc.upper_limit_mm)
         self.robot.reply(round(u / units.MM_PER_COUNT))
 
     def depart(self) -> None:
+        self._departed = True
         self.robot.depart()
 
     def in_contact(self) -> bool | None:
