@@ -141,3 +141,15 @@ def test_two_passes_on_one_robot(emulator, spec_file):
     summary = emu.finish()
     assert first.state == second.state == "COMPLETE", (first.fault, second.fault)
     assert summary["passes"] == 2 and summary["netft"]["biases"] == 2
+
+
+def test_a_12_ms_rsi_cycle_tracks_the_simulator(emulator, spec_file):
+    """Ticks 2 or 3 RSI cycles apart (IPOC >= IPOC_0 + 28 k); the plant's 0.112 s delay is 9.33 cycles."""
+    spec = thesis_like_spec(60)
+    emu, rsi_port, netft_port = start(emulator, spec_file, spec, "--cycle", "0.012")
+    p = Pass(config(rsi_port, netft_port, robot={"cycle_s": 0.012}), spec)
+    summary = emu.finish()
+    assert p.state == "COMPLETE", (p.fault, summary, p.cell.health())
+    # the cell differs from the tick-sampled plant (a tick falls up to 8 ms after its grid time): never exact
+    assert_tracks_simulation(p, spec, clean=False, exact_atol=0.0)
+    assert summary["korr"] == pytest.approx(p.force_control("u")[-1], abs=1e-5)
