@@ -94,9 +94,19 @@ class Pass:
 
     def __init__(self, cell_config, spec: RunSpec, limits=TOLERANT_LIMITS):
         self.cells = []
+        self.reads = []
+        """Every ForceSample the runner read, in order (the runner keeps only the force)."""
 
         def factory(run_spec):
             cell = make_cell(cell_config, run_spec)
+            read = cell.read_force
+
+            def recording():
+                sample = read()
+                self.reads.append(sample)
+                return sample
+
+            cell.read_force = recording
             self.cells.append(cell)
             return cell
 

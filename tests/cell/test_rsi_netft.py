@@ -5,8 +5,10 @@ tick's correction over the 6 cycles before the next tick, and the emulator's
 plant delay is 4 ticks = 28 cycles, so at the ticks the emulated cell is the
 pure simulator's plant (RKorr carries 6 decimals of mm, Net F/T 1e6 counts/N).
 
-Tolerance: |y - y_sim| <= 1e-3 N at every tick when no reply was late and no
-tick skipped; otherwise (timing jitter on a loaded machine, or injected faults:
+Tolerance: |y - y_sim| <= 1e-3 N at every tick when no reply was late, no tick
+skipped and every tick read the Net F/T record of its own RSI cycle (under load the
+record can arrive after that cycle's <Rob>, or the loop can read after the next
+record came, 4 ms later); otherwise (timing jitter on a loaded machine, or injected faults:
 a late reply delays part of a tick's increment by a cycle) the median
 |y - y_sim| <= 0.1 N, |y - y_sim| > 1 N at no more than 5 % of the ticks, and the
 tracking RMS error within 0.3 N of the simulator's.
@@ -44,8 +46,12 @@ def faults(*specs):
 
 
 def clean(p: Pass) -> bool:
+    """No late reply or skipped tick, and every tick read its own cycle's record (7 conversions apart)."""
     h = p.cell.health()
-    return h.late_replies == 0 and h.detail["skipped_ticks"] == 0 and h.detail["stale_ticks"] == 0
+    ticks = p.force_control("y").size
+    conversions = [s.extra["ft_sequence"] for s in p.reads[:ticks]]
+    return (h.late_replies == 0 and h.detail["skipped_ticks"] == 0
+            and all(b - a == 7 for a, b in zip(conversions, conversions[1:])))
 
 
 def test_full_pass_tracks_the_simulator(emulator, spec_file):
@@ -57,8 +63,7 @@ def test_full_pass_tracks_the_simulator(emulator, spec_file):
     h = p.cell.health()
     assert_tracks_simulation(p, spec, clean=clean(p), exact_atol=1e-3)
     assert p.retracted() and p.cell.in_contact() is False
-    # 150 ticks and the NOALTER tick, each either run or (a loop late by a whole tick) skipped
-    assert h.detail["ticks"] + h.detail["skipped_ticks"] == 151
+    assert h.detail["ticks"] == 151  # 150 ticks and the NOALTER tick
     assert h.cycle_rate_hz > 0 and h.last_sample_age_s is not None
     assert summary["netft"]["biases"] == 1
     assert any(e["event"] == "netft_stopped" for e in emu.events)  # stop sent on close
