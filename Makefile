@@ -38,7 +38,7 @@ PORT ?= 8000
 run: install
 	$(VENV)/bin/grindforce migrate
 	@echo "grindforce: open http://$(HOST):$(PORT)/ (API docs at http://$(HOST):$(PORT)/docs)"
-	GRINDFORCE_CELL__BACKEND=simulated $(VENV)/bin/grindforce serve --host $(HOST) --port $(PORT)
+	$(VENV)/bin/grindforce serve --host $(HOST) --port $(PORT)
 
 test: install system-deps
 	$(PY) -m pytest -q

@@ -22,17 +22,19 @@ def clean_env(monkeypatch):
 def test_defaults():
     s = load_settings()
     assert s.database_url == "sqlite:///data/grindforce.db"
-    assert (s.host, s.port, s.cell.backend, s.limits.force_cap) == ("127.0.0.1", 8000, "simulated", 45.0)
+    assert (s.host, s.port, s.cell.kind, s.limits.force_cap) == ("127.0.0.1", 8000, "simulated", 45.0)
     assert s.base_url == "http://127.0.0.1:8000"
 
 
 def test_environment_with_nested_fields(monkeypatch):
     monkeypatch.setenv("GRINDFORCE_PORT", "8123")
     monkeypatch.setenv("GRINDFORCE_LIMITS__FORCE_CAP", "30")
-    monkeypatch.setenv("GRINDFORCE_CELL__OPTIONS", '{"noise_std": 0.2}')
+    monkeypatch.setenv("GRINDFORCE_CELL__OPTIONS", '{"sensor_bias": 2.0}')
+    monkeypatch.setenv("GRINDFORCE_CELL__PLANT__NOISE_STD", "0.2")
     monkeypatch.setenv("GRINDFORCE_DATABASE_URL", "postgresql+psycopg://gf@db/gf")
     s = load_settings()
-    assert (s.port, s.limits.force_cap, s.cell.options) == (8123, 30.0, {"noise_std": 0.2})
+    assert (s.port, s.limits.force_cap, s.cell.options) == (8123, 30.0, {"sensor_bias": 2.0})
+    assert s.cell.plant.noise_std == 0.2 and s.cell.cell_config().options.sensor_bias == 2.0
     assert s.database_url.startswith("postgresql")
 
 
@@ -53,9 +55,9 @@ def test_a_file_under_the_environment_under_arguments(tmp_path, monkeypatch):
 
 def test_bad_values_name_the_field(tmp_path):
     with pytest.raises(ValidationError) as exc:
-        Settings(port=0, limits={"force_cap": -1}, cell={"backend": "toaster"})
+        Settings(port=0, limits={"force_cap": -1}, cell={"kind": "toaster"})
     locs = {e["loc"] for e in exc.value.errors()}
-    assert {("port",), ("limits", "force_cap"), ("cell", "backend")} <= locs
+    assert {("port",), ("limits", "force_cap"), ("cell", "kind")} <= locs
     with pytest.raises(ValidationError, match="not a SQLAlchemy database URL"):
         Settings(database_url="not a url")
     with pytest.raises(ValidationError, match="must be below max_correction"):

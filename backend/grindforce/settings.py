@@ -31,30 +31,49 @@ from pydantic_settings import (
     TomlConfigSettingsSource,
 )
 
-from .control.spec import DEFAULT_FORCE_CAP
+
+from .control.spec import PlantSpec  # noqa: E402
 from .loop.safety import SafetyLimits  # noqa: E402  (one class: the worker checks what the server stores)
 
-CellBackend = Literal["simulated", "valii", "kuka_rsi"]
+CellKind = Literal["simulated", "valii_astek", "rsi_netft"]
 
 DEFAULT_DATA_DIR = Path("data")
 
 
 class CellSettings(BaseModel):
-    """Which cell the loop worker drives, and how."""
+    """Which cell the loop worker drives, and how (``kind`` and its parts: :mod:`grindforce.cell.config`)."""
 
     model_config = ConfigDict(extra="forbid")
     name: str = Field("cell", min_length=1, max_length=40, pattern=r"^[A-Za-z0-9_.-]+$",
                       description="this cell's name: runs are stored under it; several cells may share a database, "
                                   "and each marks only its own unfinished runs interrupted at startup")
     enabled: bool = Field(True, description="start the loop worker; false serves stored data only (review, tests)")
-    backend: CellBackend = Field("simulated", description="simulated plant, VAL-II + Astek, or KUKA RSI")
-    options: dict[str, Any] = Field(
-        default_factory=dict,
-        description="backend options: for the simulator a PlantSpec (see grindforce.control.spec); "
-        "for hardware the port or address, baud rate, timeouts",
-    )
+    kind: CellKind = Field("simulated", description="simulated plant, VAL-II ALTER + Astek FS6, or KUKA RSI + ATI Net F/T")
+    robot: dict[str, Any] | None = Field(None, description="the robot link (grindforce.cell.config ValiiConfig or RsiConfig)")
+    sensor: dict[str, Any] | None = Field(None, description="the force sensor link (AstekConfig or NetFTConfig)")
+    options: dict[str, Any] = Field(default_factory=dict,
+                                    description="the simulated cell's options (sensor bias, approach, faults)")
+    plant: PlantSpec = Field(default_factory=PlantSpec,
+                             description="the simulated cell's plant, for passes started from stored objects")
     exit_note: Path | None = Field(None, description="a file the loop worker writes a JSON note to as it exits "
                                                      "(why, its last state, whether the tool was retracted)")
+
+    @model_validator(mode="after")
+    def _valid_cell(self):
+        self.cell_config()  # the backend's own validation names the bad field
+        return self
+
+    def cell_config(self):
+        """The validated :data:`grindforce.cell.config.CellConfig` of this cell."""
+        from .cell.factory import parse_cell_config
+
+        data: dict[str, Any] = {"kind": self.kind}
+        if self.kind == "simulated":
+            data["options"] = self.options
+        else:
+            data["robot"] = self.robot or {}
+            data["sensor"] = self.sensor or {}
+        return parse_cell_config(data)
 
 
 class AuthSettings(BaseModel):

@@ -8,7 +8,7 @@ from numpy.testing import assert_array_equal
 from grindforce.cli import main
 from grindforce.control.simulate import simulate
 
-from conftest import FC, short_spec
+from .conftest import FC, short_spec
 
 
 def write(tmp_path, name, data):

@@ -16,7 +16,7 @@ from grindforce.control.spec import RunSpec
 from grindforce.loop import PassRunner, SafetyLimits
 from grindforce.loop.safety import CAUSES
 
-from conftest import CHANNELS, DEPART, FC, check_retracted, short_spec
+from .conftest import CHANNELS, DEPART, FC, check_retracted, short_spec
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 

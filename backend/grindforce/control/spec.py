@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validat
 
 from . import units
 from .compliance import PRESETS, Branches, ExponentialCompliance
-from .disturbances import CONTOUR_SPEED, Disturbance, NoDisturbance, SampledDisturbance
+from .disturbances import CONTOUR_SPEED, Disturbance, NoDisturbance
 from .laws.params import LawParams, NonlinearParams
 from .plant import Contact, PlantConfig
 from .profiles import Profile, Samples, Sinusoid, Spatial, validate_values

@@ -86,6 +86,10 @@ def rows_to_arrays(rows, columns=COLUMNS) -> dict[str, np.ndarray]:
     return out
 
 
+class _ClockFailed(Exception):
+    """Internal: this tick's clock raised, so there is no sample to read."""
+
+
 class PassRunner:
     """The pass state machine driving a cell (see the module docstring).
 
@@ -323,12 +327,20 @@ class PassRunner:
         u_prev = 0.0
         clock.start()
         for k in range(ctl.length):
-            late = wait()
-            hist_add(late)
             y = u = du = psi = d = force = pos = nan
             trip = None
             try:
+                late = wait()
+            except Exception as exc:  # a robot-paced clock whose link failed: trip, never escape the loop
+                late = 0
+                trip = Trip(k, "cell_error", f"the cell's clock failed: {exc}", {"error": type(exc).__name__})
+            hist_add(late)
+            try:
+                if trip is not None:
+                    raise _ClockFailed
                 s = read()
+            except _ClockFailed:
+                pass
             except Exception as exc:
                 trip = Trip(k, "cell_error", f"read_force failed: {exc}", {"error": type(exc).__name__})
             else:
@@ -377,7 +389,11 @@ class PassRunner:
         approached = ending is None or ending.tick >= 0  # a trip or stop in APPROACH has tick -1
 
         def tick(k):
-            late = clock.wait()
+            try:
+                late = clock.wait()
+            except Exception:  # the retract goes on whatever the clock does: pace it ourselves
+                time.sleep(T)
+                late = 0
             hist_add(late)
             y = d = force = pos = nan
             try:

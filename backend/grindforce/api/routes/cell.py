@@ -27,7 +27,7 @@ from ...store.traces import read_trace
 from ..deps import EngineerDep, LimitsDep, OperatorDep, SessionDep, SettingsDep, ViewerDep, authenticate_websocket
 from ...loop.supervisor import nan_to_none
 from ..live import show_sample
-from ._common import AUTH, CONFLICT, INVALID, NOT_FOUND
+from ._common import AUTH, INVALID, NOT_FOUND
 
 router = APIRouter(tags=["cell"], responses=AUTH)
 
@@ -119,9 +119,8 @@ def assemble_spec(session, body: RunStart, settings, limits: SafetyLimits) -> tu
 
 
 def cell_plant(settings) -> PlantSpec:
-    """The simulated cell's plant from the settings (cell.options.plant), else the thesis' nominal plant."""
-    opts = settings.cell.options or {}
-    return PlantSpec.model_validate(opts.get("plant", {}))
+    """The simulated cell's plant from the settings (GRINDFORCE_CELL__PLANT__...), else the thesis' nominal plant."""
+    return settings.cell.plant
 
 
 @router.post("/api/runs", name="runs.start", status_code=status.HTTP_201_CREATED, tags=["runs"],
@@ -202,7 +201,7 @@ def cell_state(request: Request, actor: ViewerDep, settings: SettingsDep, limits
     """The cell: its pass state and the commands legal in it, the last fault, limits, link health, tick statistics."""
     sup = request.app.state.supervisor
     hub = getattr(request.app.state, "hub", None)
-    out = {"name": settings.cell.name, "backend": settings.cell.backend, "loop": sup is not None,
+    out = {"name": settings.cell.name, "kind": settings.cell.kind, "loop": sup is not None,
            "limits": limits.model_dump(), "clients": len(hub.clients) if hub else 0}
     if sup is None:
         return {**out, "state": "OFFLINE", "legal_commands": [], "run_id": None, "fault": None, "stats": {}}
