@@ -53,6 +53,8 @@ def test_operator_runs_a_pass_from_stored_objects(cell):
     assert r.status_code == 201, r.text
     run = wait_end(cell, r.json()["id"])
     assert run["status"] == "complete"
+    link = cell.get("/api/cell").json()["link"]  # the simulated cell's health, from the live statistics
+    assert link["connected"] is True
     assert run["metrics"]["rms_error"] < 0.05  # exact model, pure delay: tracking from tick n on
     assert run["metrics"]["lateness"]["overruns"] == 0
     assert run["spec"]["law"]["kind"] == "nonlinear" and run["profile_id"] == cell.ids["profile"]

@@ -110,6 +110,8 @@ class LoopSupervisor:
         self._stats: dict = {}
         self.hello: dict = {}
         self.last_result: dict | None = None
+        self.link: dict | None = None
+        """The cell's link health from the last live statistics (see Cell.health)."""
         self.exitcode: int | None = None
 
     # -- lifecycle ----------------------------------------------------------
@@ -329,6 +331,8 @@ class LoopSupervisor:
                 self._ready.set()
             elif kind == "stats":
                 self._stats = {k: v for k, v in event.items() if k != "type"}
+                if "link" in event:
+                    self.link = event["link"]
             elif kind == "result":
                 self.last_result = event["record"]
                 stats = {"run_id": event["run_id"], "live": False, **event["record"]["lateness"]}

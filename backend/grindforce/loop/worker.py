@@ -34,6 +34,7 @@ in ``{"cmd": name, "id": n, ...}``; out the events of
 from __future__ import annotations
 
 import collections
+import dataclasses
 import json
 import os
 import queue
@@ -214,6 +215,12 @@ class Worker:
         stats["overruns"] = r.safety.overruns if r.safety is not None else 0
         stats["missed"] = int(getattr(r.clock, "missed", 0) or 0)
         stats["sched"] = self.sched.get("policy")
+        cell = r.cell
+        if cell is not None:
+            try:  # the links' health (cycle rate, late replies, last sample age), shown by the console
+                stats["link"] = dataclasses.asdict(cell.health())
+            except Exception as exc:
+                stats["link"] = {"connected": False, "detail": {"error": f"{type(exc).__name__}: {exc}"}}
         return stats
 
     # -- incoming -----------------------------------------------------------

@@ -208,7 +208,7 @@ def cell_state(request: Request, actor: ViewerDep, settings: SettingsDep, limits
     run_id = sup.run_id
     return {**out, "state": sup.state, "legal_commands": sup.legal_commands, "alive": sup.alive, "worker_pid": sup.pid,
             "run_id": int(run_id) if run_id and str(run_id).isdigit() else run_id, "fault": sup.fault,
-            "stats": nan_to_none(sup.stats)}
+            "stats": nan_to_none(sup.stats), "link": nan_to_none(sup.link)}
 
 
 @router.get("/api/cell/stats", name="cell.stats")
