@@ -19,6 +19,7 @@ ENDPOINTS = [
     ("GET", "/api/me", None, "viewer"),
     ("GET", "/api/profiles", None, "viewer"),
     ("GET", "/api/profiles/presets", None, "viewer"),
+    ("GET", "/api/profiles/schemas", None, "viewer"),
     ("POST", "/api/profiles/preview", {"profile": PROFILE}, "viewer"),
     ("GET", "/api/profiles/{profile}", None, "viewer"),
     ("GET", "/api/profiles/{profile}/preview", None, "viewer"),

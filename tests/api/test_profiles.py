@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import typing
+
 import numpy as np
 from numpy.testing import assert_allclose
 
-from grindforce.control.profiles import Sinusoid, table5_presets
+from grindforce.control.profiles import Profile, Sinusoid, table5_presets
 from grindforce.store import crud
 
 SINE = {"kind": "sinusoid", "amplitude": 5.0, "offset": 5.0, "frequency": 0.27902, "ticks": 400}
@@ -120,3 +122,21 @@ def test_presets_are_table_5(console):
     # a preset stores as a profile as it is
     first = presets[1]
     assert _create(console, first["name"], first["profile"]).status_code == 201
+
+
+def test_schemas_describe_every_kind_and_build_valid_profiles(console):
+    schemas = console.get("/api/profiles/schemas", role="viewer").json()
+    kinds = [m.model_fields["kind"].default for m in typing.get_args(typing.get_args(Profile)[0])]
+    assert sorted(schemas) == sorted(kinds)
+    required_examples = {"values": [1.0] * 20, "positions": [0.0, 10.0], "forces": [1.0, 2.0]}
+    for kind, schema in schemas.items():
+        props = schema["properties"]
+        assert props["kind"]["const"] == kind
+        assert "values_" not in props  # the field names a client sends (aliases)
+        # what a form built from the schema sends: its defaults, and the required fields filled in
+        body = {name: p["default"] for name, p in props.items() if "default" in p}
+        body.update({name: required_examples[name] for name in schema.get("required", [])})
+        r = console.post("/api/profiles/preview", {"profile": body}, role="viewer")
+        assert r.status_code == 200, (kind, r.text)
+    # bounds reach the browser, so it can say them next to the field
+    assert schemas["sinusoid"]["properties"]["frequency"]["exclusiveMinimum"] == 0

@@ -198,11 +198,16 @@ async def reset(request: Request, actor: OperatorDep):
 
 @router.get("/api/cell", name="cell.get")
 def cell_state(request: Request, actor: ViewerDep, settings: SettingsDep, limits: LimitsDep):
-    """The cell: its pass state and the commands legal in it, the last fault, limits, link health, tick statistics."""
+    """The cell: its pass state and the commands legal in it, the last fault, limits, link health, tick statistics,
+    and the 3D view's pose updates so far (``viz_updates``) and viewers (``viz_clients``)."""
     sup = request.app.state.supervisor
     hub = getattr(request.app.state, "hub", None)
+    scene = getattr(request.app.state, "scene", None)
     out = {"name": settings.cell.name, "backend": settings.cell.backend, "loop": sup is not None,
-           "limits": limits.model_dump(), "clients": len(hub.clients) if hub else 0}
+           "limits": limits.model_dump(), "clients": len(hub.clients) if hub else 0,
+           # the 3D view: pose updates sent since startup and its connected browsers (None: no 3D view)
+           "viz_updates": scene.updates_sent if scene is not None else None,
+           "viz_clients": scene.client_count if scene is not None else None}
     if sup is None:
         return {**out, "state": "OFFLINE", "legal_commands": [], "run_id": None, "fault": None, "stats": {}}
     run_id = sup.run_id

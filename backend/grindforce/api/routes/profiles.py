@@ -8,7 +8,7 @@ import numpy as np
 from fastapi import APIRouter, Query, status
 
 from ...control import units
-from ...control.profiles import Profile, table5_presets
+from ...control.profiles import Constant, Profile, Ramp, Samples, Sinusoid, Spatial, Step, table5_presets
 from ...store import crud
 from ...store.traces import decimate
 from ..deps import EngineerDep, LimitsDep, SessionDep, ViewerDep
@@ -18,6 +18,8 @@ from ._common import AUTH, CONFLICT, INVALID, NOT_FOUND, Limit, Offset
 router = APIRouter(prefix="/api/profiles", tags=["profiles"], responses=AUTH)
 
 ProfileKind = Literal["sinusoid", "step", "constant", "ramp", "samples", "spatial"]
+KINDS = {cls.model_fields["kind"].default: cls for cls in (Sinusoid, Step, Constant, Ramp, Samples, Spatial)}
+"""Each profile kind's model, by its ``kind`` tag."""
 MaxPoints = Query(None, ge=2, le=1_000_000, description="decimate by min/max to at most this many points")
 
 
@@ -45,6 +47,12 @@ def presets(actor: ViewerDep):
         ProfilePreset(name=name, profile=p, ticks=int(p.values().size), peak_force=float(p.values().max()))
         for name, p in table5_presets().items()
     ]
+
+
+@router.get("/schemas", name="profiles.schemas", response_model=dict[ProfileKind, dict])
+def schemas(actor: ViewerDep):
+    """The JSON schema of each profile kind's fields (N, s, Hz, ticks of 28 ms), to build a form from."""
+    return {kind: cls.model_json_schema(by_alias=True) for kind, cls in KINDS.items()}
 
 
 @router.post("/preview", name="profiles.preview", response_model=ProfilePreview, responses=INVALID)
