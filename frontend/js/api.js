@@ -1,8 +1,14 @@
-// REST and websocket client. The token is the only credential; it lives in localStorage.
+// REST client. The bearer token is the only credential; it lives in localStorage.
 const TOKEN_KEY = "grindforce.token";
 
 export function getToken() { return localStorage.getItem(TOKEN_KEY); }
 export function setToken(t) { if (t) localStorage.setItem(TOKEN_KEY, t); else localStorage.removeItem(TOKEN_KEY); }
+
+// A field location as the console names it: pydantic's loc without "body" (and without the
+// discriminator tag, e.g. ["body", "profile", "sinusoid", "frequency"] -> "profile.frequency").
+function locKey(loc, tags) {
+  return (loc || []).filter((x, i) => !(i === 0 && (x === "body" || x === "query")) && !tags.includes(x)).join(".");
+}
 
 export class ApiError extends Error {
   constructor(status, detail) {
@@ -11,34 +17,29 @@ export class ApiError extends Error {
     this.detail = detail;
   }
   static message(status, detail) {
-    if (Array.isArray(detail)) return detail.map((d) => `${(d.loc || []).filter((x) => x !== "body").join(".")}: ${d.msg}`).join("; ");
+    if (Array.isArray(detail)) return detail.map((d) => `${locKey(d.loc, []) || "request"}: ${clean(d.msg)}`).join("; ");
     if (typeof detail === "string") return detail;
     if (detail && detail.message) return detail.message;
     return `HTTP ${status}`;
   }
-  // Field errors keyed by dotted location without the leading "body".
-  fieldErrors() {
+  // {"profile.frequency": ["must be below ..."]}; tags are discriminator values to drop from locations.
+  fieldErrors(tags = []) {
     const out = {};
     if (Array.isArray(this.detail)) {
-      for (const d of this.detail) {
-        const key = (d.loc || []).filter((x) => x !== "body").join(".");
-        (out[key] ||= []).push(d.msg.replace(/^Value error, /, ""));
-      }
+      for (const d of this.detail) (out[locKey(d.loc, tags)] ||= []).push(clean(d.msg));
     }
     return out;
   }
 }
 
-export async function api(method, path, body, { raw = false } = {}) {
-  const headers = {};
+const clean = (msg) => String(msg || "").replace(/^Value error, /, "");
+
+export async function api(method, path, body) {
+  const headers = { Accept: "application/json" };
   const token = getToken();
-  if (token) headers["Authorization"] = `Bearer ${token}`;
+  if (token) headers.Authorization = `Bearer ${token}`;
   if (body !== undefined) headers["Content-Type"] = "application/json";
   const res = await fetch(path, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
-  if (raw) {
-    if (!res.ok) throw new ApiError(res.status, await res.text());
-    return res;
-  }
   const text = await res.text();
   let data = null;
   if (text) { try { data = JSON.parse(text); } catch { data = text; } }
@@ -52,8 +53,33 @@ export const put = (p, b) => api("PUT", p, b);
 export const patch = (p, b) => api("PATCH", p, b);
 export const del = (p) => api("DELETE", p);
 
+// Download an authenticated resource (e.g. a CSV) as a file: fetched with the bearer token, saved as a blob.
+export async function download(path, filename) {
+  const res = await fetch(path, { headers: { Authorization: `Bearer ${getToken() || ""}` } });
+  if (!res.ok) throw new ApiError(res.status, await res.text());
+  const url = URL.createObjectURL(await res.blob());
+  const a = Object.assign(document.createElement("a"), { href: url, download: filename });
+  document.body.append(a);
+  a.click();
+  a.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 10_000);
+}
+
 export function wsUrl(path) {
   const proto = location.protocol === "https:" ? "wss:" : "ws:";
   const sep = path.includes("?") ? "&" : "?";
   return `${proto}//${location.host}${path}${sep}token=${encodeURIComponent(getToken() || "")}`;
+}
+
+// The 3D view's address: the proxy checks the token once and keeps it in a cookie scoped to /viz.
+export const vizUrl = () => `/viz/?token=${encodeURIComponent(getToken() || "")}`;
+
+// Query strings with repeated keys: qs({ids: [1, 2], max_points: 10}) -> "ids=1&ids=2&max_points=10"
+export function qs(params) {
+  const q = new URLSearchParams();
+  for (const [k, v] of Object.entries(params)) {
+    if (v === undefined || v === null || v === "") continue;
+    for (const x of Array.isArray(v) ? v : [v]) q.append(k, x);
+  }
+  return q.toString();
 }

@@ -1,100 +1,147 @@
-// The console shell: login, navigation, the state banner (always visible) and the live link.
-import { api, get, post, getToken, setToken, wsUrl, ApiError } from "./api.js";
-import { clear } from "./dom.js";
+// The console shell: login, navigation, the state banner (always visible, with ABORT) and the live link.
+import { get, post, getToken, setToken, wsUrl, ApiError } from "./api.js";
+import { clear, h } from "./dom.js";
 
 const ROLES = ["viewer", "operator", "engineer", "admin"];
 const views = {
   live: () => import("./views/live.js"),
   profiles: () => import("./views/profiles.js"),
+  laws: () => import("./views/laws.js"),
   runs: () => import("./views/runs.js"),
   sysid: () => import("./views/sysid.js"),
   settings: () => import("./views/settings.js"),
 };
+const ACTIVE = new Set(["ARMED", "APPROACH", "FORCE_CONTROL", "DEPART"]);
 
 export const ctx = {
-  me: null,
-  cell: { state: "UNKNOWN", legal: [], fault: null, run_id: null },
+  me: null,                 // {id, name, role}
+  cell: { state: "UNKNOWN", legal: [], fault: null, run_id: null, name: "" },
+  stats: null,              // the last tick statistics of the loop
   listeners: new Set(),
-  can(role) { return this.me && ROLES.indexOf(this.me.role) >= ROLES.indexOf(role); },
+  link: { frames: 0, lastSeq: null, gaps: 0, open: false },
+  history: [],              // the last state changes, newest last: [{state, at}]
+  can(role) { return !!this.me && ROLES.indexOf(this.me.role) >= ROLES.indexOf(role); },
+  isActive() { return ACTIVE.has(this.cell.state); },
   on(fn) { this.listeners.add(fn); return () => this.listeners.delete(fn); },
-  emit(ev) { for (const fn of this.listeners) { try { fn(ev); } catch (e) { console.error(e); } } },
-  lastSeq: null,
-  gaps: 0,
+  emit(ev) { for (const fn of [...this.listeners]) { try { fn(ev); } catch (e) { console.error(e); } } },
 };
-window.grindforce = ctx; // for tests and the curious
+window.grindforce = ctx; // for tests, benchmarks and the curious
+
+const runId = (x) => (x === null || x === undefined || x === "" ? null : Number(x));
+
+export function describeFault(f) {
+  if (!f) return "";
+  const values = f.values && Object.keys(f.values).length
+    ? " (" + Object.entries(f.values).map(([k, v]) => `${k} ${typeof v === "number" ? Number(v.toPrecision(4)) : v}`).join(", ") + ")"
+    : "";
+  const at = f.tick !== undefined && f.tick !== null ? ` at tick ${f.tick}` : "";
+  return `${f.cause || "fault"}${at}: ${f.message || f.detail || ""}${values}`;
+}
 
 function renderBanner() {
   const s = ctx.cell;
   const el = document.getElementById("state");
-  el.textContent = s.state;
+  el.textContent = s.state.replace("_", " ");
   el.dataset.state = s.state;
+  const run = document.getElementById("banner-run");
+  run.replaceChildren(...(s.run_id ? ["run ", h("a", { href: `#/runs/${s.run_id}` }, `#${s.run_id}`)] : []));
   const fault = document.getElementById("fault");
-  fault.textContent = s.fault ? `FAULT: ${s.fault.cause}${s.fault.values ? " " + JSON.stringify(s.fault.values) : ""}` : "";
+  const show = s.fault && (s.state === "FAULTED" || s.state === "ABORTED" || s.fault.local);
+  fault.textContent = show ? `${s.state === "ABORTED" ? "" : "FAULT "}${describeFault(s.fault)}` : "";
+  fault.classList.toggle("warn", s.state === "ABORTED");
+  document.getElementById("legal").textContent = s.legal.length ? `legal: ${s.legal.join(", ")}` : "";
   const abort = document.getElementById("abort");
-  abort.disabled = !(ctx.can("operator") && s.legal.includes("abort"));
   abort.classList.toggle("hidden", !ctx.can("operator"));
+  abort.disabled = !s.legal.includes("abort");
 }
 
-function setCell(update) {
+export function setCell(update) {
+  const before = ctx.cell.state;
   Object.assign(ctx.cell, update);
+  if (ctx.cell.state !== before) {
+    ctx.history.push({ state: ctx.cell.state, at: Date.now() });
+    if (ctx.history.length > 50) ctx.history.shift();
+  }
   renderBanner();
 }
 
 let ws = null;
 let wsRetry = 0;
 function connectLive() {
-  if (ws) ws.close();
+  if (ws) { ws.onclose = null; ws.close(); }
   const link = document.getElementById("link");
-  ws = new WebSocket(wsUrl("/ws/live"));
-  ws.onopen = () => { wsRetry = 0; link.textContent = "link ok"; link.classList.remove("bad"); };
-  ws.onclose = () => {
-    link.textContent = "link lost"; link.classList.add("bad");
-    if (getToken()) setTimeout(connectLive, Math.min(5000, 500 * 2 ** wsRetry++));
+  const sock = new WebSocket(wsUrl("/ws/live"));
+  ws = sock;
+  sock.onopen = () => { wsRetry = 0; ctx.link.open = true; link.textContent = "link ok"; link.classList.remove("bad"); };
+  sock.onclose = () => {
+    ctx.link.open = false;
+    link.textContent = "LINK LOST"; link.classList.add("bad");
+    if (ws === sock && getToken() && ctx.me) setTimeout(() => { if (ws === sock) { connectLive(); refreshCell(); } }, Math.min(5000, 500 * 2 ** wsRetry++));
   };
-  ws.onmessage = (msg) => {
-    const batch = JSON.parse(msg.data);
-    if (ctx.lastSeq !== null && batch.seq !== ctx.lastSeq + 1) ctx.gaps += batch.seq - ctx.lastSeq - 1;
-    ctx.lastSeq = batch.seq;
-    for (const ev of batch.events || []) {
-      if (ev.type === "state") setCell({ state: ev.state, legal: ev.legal || [], fault: ev.fault || null, run_id: ev.run_id ?? ctx.cell.run_id });
+  sock.onmessage = (msg) => {
+    const frame = JSON.parse(msg.data);
+    ctx.link.frames++;
+    if (ctx.link.lastSeq !== null && frame.seq > ctx.link.lastSeq + 1) ctx.link.gaps += frame.seq - ctx.link.lastSeq - 1;
+    ctx.link.lastSeq = frame.seq;
+    link.textContent = ctx.link.gaps ? `link ok · ${ctx.link.gaps} frames lost` : "link ok";
+    for (const ev of frame.events || []) {
+      if (ev.type === "state") setCell({ state: ev.state, legal: ev.legal || [], fault: ev.fault || null, run_id: runId(ev.run_id) ?? ctx.cell.run_id });
       else if (ev.type === "fault") setCell({ fault: ev });
+      else if (ev.type === "stats") ctx.stats = ev;
       ctx.emit(ev);
     }
   };
 }
 
-async function refreshCell() {
+export async function refreshCell() {
   try {
     const c = await get("/api/cell");
-    setCell({ state: c.state, legal: c.legal_commands || c.legal || [], fault: c.fault || null, run_id: c.run_id ?? null });
-  } catch (e) { /* shown by the link indicator */ }
+    setCell({ state: c.state, legal: c.legal_commands || [], fault: c.fault || null, run_id: runId(c.run_id), name: c.name });
+    document.getElementById("cell-name").textContent = c.name ? `· ${c.name} (${c.backend})` : "";
+    return c;
+  } catch (e) { return null; }
 }
 
 let cleanup = null;
-async function route() {
+let routing = Promise.resolve();
+function route() {
+  routing = routing.then(doRoute, doRoute);
+  return routing;
+}
+async function doRoute() {
   if (!ctx.me) return;
-  const name = (location.hash.replace(/^#\//, "").split("/")[0]) || "live";
-  const load = views[name] || views.live;
+  const parts = location.hash.replace(/^#\/?/, "").split("/");
+  const name = views[parts[0]] ? parts[0] : "live";
   for (const a of document.querySelectorAll("#nav a")) a.classList.toggle("current", a.dataset.view === name);
   if (cleanup) { try { cleanup(); } catch (e) { console.error(e); } cleanup = null; }
   const main = clear(document.getElementById("view"));
-  const mod = await load();
-  cleanup = await mod.mount(main, ctx, location.hash.split("/").slice(2));
+  main.dataset.view = name;
+  main.dataset.ready = "";
+  const mod = await views[name]();
+  try {
+    cleanup = (await mod.mount(main, ctx, parts.slice(1))) || null;
+  } catch (e) {
+    console.error(e);
+    main.append(h("div.error-box", `This view failed: ${e.message}`));
+  }
+  main.dataset.ready = "1";
 }
 
 async function login(token) {
   setToken(token);
+  let me;
   try {
-    ctx.me = await get("/api/me");
+    me = await get("/api/me");
   } catch (e) {
     setToken(null);
     ctx.me = null;
     throw e;
   }
+  ctx.me = me.user;
   document.getElementById("login").classList.add("hidden");
   document.getElementById("top").classList.remove("hidden");
-  document.getElementById("who").textContent = `${ctx.me.name || ctx.me.username || "user"} (${ctx.me.role})`;
-  document.body.dataset.role = ctx.me.role;
+  document.getElementById("who").replaceChildren(h("span", me.user.name), " ", h("span.role#role", me.user.role.toUpperCase()));
+  document.body.dataset.role = me.user.role;
   await refreshCell();
   connectLive();
   await route();
@@ -105,23 +152,37 @@ function showLogin(message = "") {
   clear(document.getElementById("view"));
   document.getElementById("login").classList.remove("hidden");
   document.getElementById("login-error").textContent = message;
+  document.getElementById("token").focus();
 }
 
 document.getElementById("login-form").addEventListener("submit", async (e) => {
   e.preventDefault();
   const token = document.getElementById("token").value.trim();
-  try { await login(token); } catch (err) { showLogin(err instanceof ApiError && err.status === 401 ? "That token is not valid." : err.message); }
+  if (!token) { showLogin("Paste a token first."); return; }
+  try { await login(token); document.getElementById("token").value = ""; }
+  catch (err) { showLogin(err instanceof ApiError && err.status === 401 ? "That token is not valid (unknown, expired or revoked)." : err.message); }
 });
-document.getElementById("logout").addEventListener("click", () => { setToken(null); ctx.me = null; if (ws) ws.close(); showLogin(); });
+document.getElementById("logout").addEventListener("click", () => {
+  setToken(null); ctx.me = null;
+  if (ws) { const s = ws; ws = null; s.close(); }
+  if (cleanup) { cleanup(); cleanup = null; }
+  showLogin();
+});
 document.getElementById("abort").addEventListener("click", async () => {
-  // One click, no dialog: the pass retracts.
-  try { await post("/api/runs/abort"); } catch (e) { setCell({ fault: { cause: `abort refused: ${e.message}` } }); }
+  // One click, no dialog: the tool retracts at once.
+  try { await post("/api/runs/abort"); }
+  catch (e) { setCell({ fault: { cause: "abort refused", message: e.message, local: true } }); }
 });
-window.addEventListener("hashchange", route);
+window.addEventListener("hashchange", () => { if (!location.hash.startsWith("#token=")) route(); });
 
-// A token in the URL (from the server's first-start message) logs in directly.
-const params = new URLSearchParams(location.search);
-const urlToken = params.get("token");
-if (urlToken) history.replaceState(null, "", location.pathname + location.hash);
-const start = urlToken || getToken();
-if (start) login(start).catch(() => showLogin("That token is not valid.")); else showLogin();
+// The first-start login link carries the token in the fragment (#token=...), which never reaches a server log.
+function tokenFromUrl() {
+  const frag = new URLSearchParams(location.hash.replace(/^#/, ""));
+  const query = new URLSearchParams(location.search);
+  const token = frag.get("token") || query.get("token");
+  if (token) history.replaceState(null, "", location.pathname + "#/live");
+  return token;
+}
+const start = tokenFromUrl() || getToken();
+if (start) login(start).catch((e) => showLogin(e instanceof ApiError && e.status === 401 ? "That token is not valid (unknown, expired or revoked)." : e.message));
+else showLogin();

@@ -1,37 +1,45 @@
-// Forms built from the JSON schemas the server publishes (pydantic models), with
-// validation messages next to each field.
+// Forms built from the JSON schemas the server publishes (pydantic models): one input per field with
+// its unit and bounds as a hint, and the server's validation message next to the field it names.
 import { h } from "./dom.js";
 
-function fieldType(prop) {
-  if (prop.enum) return "enum";
-  if (prop.const !== undefined) return "const";
-  let t = prop.type;
-  if (!t && prop.anyOf) {
+function resolve(prop) {
+  // Optional fields come as anyOf [{type}, {type: "null"}]: edit the non-null one, allow empty.
+  if (prop.anyOf) {
     const nonNull = prop.anyOf.filter((p) => p.type !== "null");
-    if (nonNull.length === 1) return fieldType({ ...nonNull[0], nullable: true });
+    if (nonNull.length === 1) return { ...prop, ...nonNull[0], nullable: prop.anyOf.length > nonNull.length };
   }
-  if (Array.isArray(t)) t = t.find((x) => x !== "null");
-  return t || "string";
+  return prop;
 }
 
-function rangeText(p) {
+function fieldType(p) {
+  if (p.const !== undefined) return "const";
+  if (p.enum) return "enum";
+  if (p.type === "array" && p.items && (p.items.type === "number" || p.items.type === "integer")) return "numbers";
+  return p.type || "string";
+}
+
+export function rangeText(p) {
   const lo = p.exclusiveMinimum !== undefined ? `> ${p.exclusiveMinimum}` : p.minimum !== undefined ? `≥ ${p.minimum}` : "";
   const hi = p.exclusiveMaximum !== undefined ? `< ${p.exclusiveMaximum}` : p.maximum !== undefined ? `≤ ${p.maximum}` : "";
   return [lo, hi].filter(Boolean).join(", ");
 }
 
-// schema: a pydantic JSON schema (object). Returns {el, values(), set(obj), showErrors(map, prefix), clearErrors()}
-export function schemaForm(schema, initial = {}, { skip = ["kind"], onInput } = {}) {
+const pretty = (name) => name.replace(/_/g, " ");
+
+// Returns {el, values(), set(obj), showErrors(map) -> unplaced messages, clearErrors(), inputs, localErrors()}.
+// map: {"field": ["message"], "field.3": [...]} (locations relative to this form).
+export function schemaForm(schema, initial = {}, { skip = ["kind"], onInput = null, readOnly = false, idPrefix = "f" } = {}) {
   const props = schema.properties || {};
+  const required = new Set(schema.required || []);
   const inputs = {};
   const errors = {};
   const el = h("div.schema-form");
-  for (const [name, prop0] of Object.entries(props)) {
+  for (const [name, raw] of Object.entries(props)) {
     if (skip.includes(name)) continue;
-    const prop = prop0.anyOf ? { ...prop0, ...(prop0.anyOf.find((p) => p.type !== "null") || {}) } : prop0;
-    const type = fieldType(prop0);
-    if (type === "object" || type === "array") continue; // edited elsewhere (e.g. samples as text)
-    const id = `f-${name}-${Math.random().toString(36).slice(2, 7)}`;
+    const prop = resolve(raw);
+    const type = fieldType(prop);
+    if (type === "const" || type === "object" || (type === "array")) continue;
+    const id = `${idPrefix}-${name}`;
     const value = initial[name] !== undefined ? initial[name] : prop.default;
     let input;
     if (type === "boolean") {
@@ -39,26 +47,44 @@ export function schemaForm(schema, initial = {}, { skip = ["kind"], onInput } = 
       input.checked = !!value;
     } else if (type === "enum") {
       input = h("select", { id, name }, ...prop.enum.map((v) => h("option", { value: v }, String(v))));
-      if (value !== undefined) input.value = value;
+      if (value !== undefined && value !== null) input.value = value;
+    } else if (type === "numbers") {
+      input = h("textarea", { id, name, rows: 3, spellcheck: "false", placeholder: "numbers separated by spaces, commas or new lines" });
+      input.value = Array.isArray(value) ? value.join(", ") : "";
     } else {
-      input = h("input", { id, name, type: type === "number" || type === "integer" ? "number" : "text", step: type === "integer" ? "1" : "any" });
+      const numeric = type === "number" || type === "integer";
+      input = h("input", { id, name, type: numeric ? "number" : "text", step: type === "integer" ? "1" : "any",
+        placeholder: prop.nullable ? "(default)" : "" });
       if (value !== undefined && value !== null) input.value = value;
     }
     input.dataset.type = type;
-    if (onInput) input.addEventListener("input", onInput);
-    if (onInput) input.addEventListener("change", onInput);
+    input.dataset.nullable = prop.nullable ? "1" : "";
+    input.disabled = readOnly;
+    if (onInput) { input.addEventListener("input", onInput); input.addEventListener("change", onInput); }
     inputs[name] = input;
-    errors[name] = h("div.field-error", { id: `${id}-err` });
-    const hint = [prop.description, rangeText(prop)].filter(Boolean).join(" · ");
-    el.append(h("div.field", h("label", { for: id }, prop.title || name, hint ? h("span.muted", ` — ${hint}`) : ""), input, errors[name]));
+    errors[name] = h("div.field-error", { id: `${id}-err`, "aria-live": "polite" });
+    input.setAttribute("aria-describedby", `${id}-err`);
+    const unit = prop.description ? prop.description : "";
+    const bounds = rangeText(prop);
+    const hint = [unit, bounds].filter(Boolean).join(" · ");
+    const label = h("label", { for: id }, h("span.fname", (prop.title || pretty(name)) + (required.has(name) ? " *" : "")), hint ? h("span.hint", hint) : "");
+    el.append(h(`div.field${type === "boolean" ? ".check" : ""}${type === "numbers" ? ".wide" : ""}`, label, input, errors[name]));
   }
+  const local = {};
   function values() {
     const out = {};
+    for (const k of Object.keys(local)) delete local[k];
     for (const [name, input] of Object.entries(inputs)) {
       const t = input.dataset.type;
       if (t === "boolean") out[name] = input.checked;
-      else if (t === "number" || t === "integer") {
-        if (input.value === "") continue;
+      else if (t === "numbers") {
+        const parts = input.value.split(/[\s,;]+/).filter(Boolean);
+        const nums = parts.map(Number);
+        const bad = parts.findIndex((p, i) => !Number.isFinite(nums[i]));
+        if (bad >= 0) local[name] = [`"${parts[bad]}" (item ${bad + 1}) is not a number`];
+        out[name] = nums.filter(Number.isFinite);
+      } else if (t === "number" || t === "integer") {
+        if (input.value === "") { if (input.dataset.nullable) out[name] = null; continue; }
         out[name] = Number(input.value);
       } else if (input.value !== "") out[name] = input.value;
     }
@@ -68,23 +94,34 @@ export function schemaForm(schema, initial = {}, { skip = ["kind"], onInput } = 
     for (const [name, v] of Object.entries(obj || {})) {
       const input = inputs[name];
       if (!input) continue;
-      if (input.dataset.type === "boolean") input.checked = !!v; else input.value = v ?? "";
+      if (input.dataset.type === "boolean") input.checked = !!v;
+      else if (input.dataset.type === "numbers") input.value = Array.isArray(v) ? v.join(", ") : "";
+      else input.value = v ?? "";
     }
   }
   function clearErrors() {
     for (const [n, e] of Object.entries(errors)) { e.textContent = ""; inputs[n].removeAttribute("aria-invalid"); }
   }
-  // map: {"profile.amplitude": ["..."]}; prefix: "profile." strips to the field name
-  function showErrors(map, prefix = "") {
+  function mark(name, msgs) {
+    errors[name].textContent = msgs.join("; ");
+    inputs[name].setAttribute("aria-invalid", "true");
+  }
+  // Places each message next to its field; returns those that name no field of this form.
+  function showErrors(map) {
     clearErrors();
     const rest = [];
     for (const [loc, msgs] of Object.entries(map)) {
-      const parts = loc.startsWith(prefix) ? loc.slice(prefix.length).split(".") : [];
-      const name = parts.find((p) => inputs[p]);
-      if (name) { errors[name].textContent = msgs.join("; "); inputs[name].setAttribute("aria-invalid", "true"); }
-      else rest.push(`${loc}: ${msgs.join("; ")}`);
+      const name = loc.split(".")[0];
+      if (inputs[name]) mark(name, msgs.map((m, i) => (loc.includes(".") && i === 0 ? `item ${Number(loc.split(".")[1]) + 1}: ${m}` : m)));
+      else rest.push(loc ? `${loc}: ${msgs.join("; ")}` : msgs.join("; "));
     }
     return rest;
   }
-  return { el, values, set, showErrors, clearErrors, inputs };
+  // Errors found before asking the server (e.g. a word in a list of numbers); true if there were some.
+  function localErrors() {
+    if (!Object.keys(local).length) return false;
+    for (const [name, msgs] of Object.entries(local)) mark(name, msgs);
+    return true;
+  }
+  return { el, values, set, showErrors, clearErrors, inputs, localErrors };
 }

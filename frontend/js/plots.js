@@ -1,29 +1,52 @@
-// uPlot wrappers: stacked plots with a shared cursor and zoom, event markers, and live plots
-// that draw at display rate from bounded ring buffers.
+// uPlot wrappers: stacked plots with one cursor and one zoom and event markers; live plots drawn at
+// display rate from bounded buffers; x-y plots (frequency responses, compliance) with marker crosses.
 import uPlot from "/vendor/uplot/uPlot.esm.js";
 
-const INK = ["#1f1f1f", "#2a4f7a", "#8a8a8a", "#6b3fa0", "#b86e00"];
-const DASH = [[], [6, 3], [2, 2], [], []];
+// ISA-101: dark ink on gray for normal values; the reference dashed, predictions muted. Red only for alarms.
+export const STYLE = {
+  r: { label: "r desired (N)", stroke: "#5c5c5c", dash: [7, 4], width: 1.5 },
+  y: { label: "y measured (N)", stroke: "#111111", width: 1.6 },
+  psi: { label: "ψ predicted (N)", stroke: "#4a6a8f", dash: [2, 3], width: 1.3 },
+  e: { label: "e = y − r (N)", stroke: "#111111", width: 1.3 },
+  u: { label: "u correction (mm)", stroke: "#111111", width: 1.4 },
+  d: { label: "d disturbance (mm)", stroke: "#7a7a7a", dash: [5, 3], width: 1.2 },
+  force: { label: "true force (N)", stroke: "#7a7a7a", width: 1 },
+  position: { label: "position (mm)", stroke: "#7a7a7a", width: 1 },
+};
+// Several runs overlaid need telling apart: muted hues, each with its own dash.
+export const PALETTE = ["#111111", "#35689e", "#9a5b13", "#2e7a6a", "#6b4c9a", "#7a7a7a", "#8c3b55", "#55702c"];
+const DASHES = [[], [8, 3], [3, 3], [10, 3, 2, 3], [1, 3], [14, 4], [6, 2, 2, 2], [4, 6]];
+const ALARM = "#c0141c";
+const AXIS = { stroke: "#333", grid: { stroke: "#c9c9c9", width: 1 }, ticks: { stroke: "#b5b5b5", width: 1 } };
 
-// Vertical markers: [{x, label, alarm}] drawn over the plot.
-function markersPlugin(getMarkers) {
+export function runStyle(i) { return { stroke: PALETTE[i % PALETTE.length], dash: DASHES[i % DASHES.length], width: 1.5 }; }
+
+const num = (v, d = 4) => (v == null || Number.isNaN(v) ? "—" : Number(v.toPrecision(d)).toString());
+
+// Vertical markers over the plot: [{x, label, alarm}] (state changes dashed gray, trips solid red).
+function markersPlugin(getMarkers, labels) {
   return {
     hooks: {
       draw: (u) => {
         const marks = getMarkers() || [];
+        if (!marks.length) return;
         const { ctx } = u;
-        const { top, height } = u.bbox;
+        const { left, top, width, height } = u.bbox;
         ctx.save();
+        ctx.font = `${11 * devicePixelRatio}px "DejaVu Sans", sans-serif`;
+        ctx.textAlign = "left";
+        ctx.textBaseline = "top";
         for (const m of marks) {
-          const x = u.valToPos(m.x, "x", true);
-          if (x < u.bbox.left || x > u.bbox.left + u.bbox.width) continue;
-          ctx.strokeStyle = m.alarm ? "#c0141c" : "#6d6d6d";
-          ctx.lineWidth = m.alarm ? 2 : 1;
-          ctx.setLineDash(m.alarm ? [] : [4, 3]);
+          const x = Math.round(u.valToPos(m.x, "x", true));
+          if (x < left || x > left + width) continue;
+          ctx.strokeStyle = m.alarm ? ALARM : "#6d6d6d";
+          ctx.lineWidth = (m.alarm ? 2 : 1) * devicePixelRatio;
+          ctx.setLineDash(m.alarm ? [] : [4 * devicePixelRatio, 3 * devicePixelRatio]);
           ctx.beginPath(); ctx.moveTo(x, top); ctx.lineTo(x, top + height); ctx.stroke();
-          ctx.fillStyle = ctx.strokeStyle;
-          ctx.font = `${11 * devicePixelRatio}px sans-serif`;
-          ctx.fillText(m.label, x + 3, top + 12 * devicePixelRatio);
+          if (labels) {
+            ctx.fillStyle = m.alarm ? ALARM : "#4a4a4a";
+            ctx.fillText(m.label.replace("_", " "), x + 3 * devicePixelRatio, top + 2 * devicePixelRatio);
+          }
         }
         ctx.restore();
       },
@@ -31,147 +54,249 @@ function markersPlugin(getMarkers) {
   };
 }
 
-function seriesOpts(names) {
-  return [{ label: "t (s)", value: (u, v) => (v == null ? "—" : v.toFixed(3)) }].concat(
-    names.map((n, i) => ({
-      label: n, stroke: INK[i % INK.length], width: 1.4, dash: DASH[i % DASH.length],
-      value: (u, v) => (v == null ? "—" : v.toPrecision(4)),
-    }))
-  );
+export function plotWidth(el) { return Math.max(300, Math.floor((el.clientWidth || el.parentElement?.clientWidth || 800) - 2)); }
+
+function seriesOf(spec) {
+  const s = typeof spec === "string" ? { key: spec } : spec;
+  const base = STYLE[s.key] || {};
+  return { label: s.label || base.label || s.key, stroke: s.stroke || base.stroke || "#111", dash: s.dash || base.dash,
+    width: s.width || base.width || 1.4, key: s.key, value: (u, v) => num(v), spanGaps: false, points: { show: false } };
 }
 
-export function plotWidth(el) { return Math.max(320, (el.clientWidth || el.parentElement?.clientWidth || 800) - 4); }
-
-// A stack of plots sharing their x axis: one cursor, one zoom. panels: [{title, series: [names], unit}]
+// A stack of plots sharing their x axis: one cursor and one zoom for all. panels: [{title, unit, series}]
+// where series are keys of STYLE or {key, label, stroke, dash}.
 export class StackedPlots {
-  constructor(container, panels, { height = 170, syncKey = "gf-" + Math.random().toString(36).slice(2), onCursor } = {}) {
+  constructor(container, panels, { height = 170, onCursor = null, xRange = null, drag = true, xlabel = "time (s)", labels = true } = {}) {
     this.container = container;
-    this.panels = panels;
+    this.panels = panels.map((p) => ({ ...p, series: p.series.map(seriesOf) }));
     this.markers = [];
     this.plots = [];
-    this.syncKey = syncKey;
-    const sync = uPlot.sync(syncKey);
-    for (const p of panels) {
+    this.onCursor = onCursor;
+    const key = "gf-" + Math.random().toString(36).slice(2);
+    this.panels.forEach((p, i) => {
       const div = document.createElement("div");
       div.className = "plot";
       container.append(div);
+      const last = i === this.panels.length - 1;
       const opts = {
-        title: p.title, width: plotWidth(container), height,
-        cursor: { sync: { key: syncKey, setSeries: false }, drag: { x: true, y: false } },
-        scales: { x: { time: false } },
-        axes: [{ label: "time (s)", stroke: "#333", grid: { stroke: "#d0d0d0" } }, { label: p.unit, stroke: "#333", grid: { stroke: "#d0d0d0" } }],
-        series: seriesOpts(p.series),
-        plugins: [markersPlugin(() => this.markers)],
+        title: p.title, width: plotWidth(container), height: p.height || height,
+        cursor: { sync: { key, setSeries: false }, drag: { x: drag, y: false, setScale: drag }, points: { size: 6 } },
+        legend: { live: true },
+        scales: { x: { time: false, ...(xRange ? { range: xRange } : {}) }, y: p.yRange ? { range: p.yRange } : {} },
+        axes: [
+          { ...AXIS, label: last ? xlabel : "", size: last ? 44 : 30, labelSize: last ? 18 : 0 },
+          { ...AXIS, label: p.unit, size: 58, labelSize: 18 },
+        ],
+        series: [{ label: "t (s)", value: (u, v) => (v == null ? "—" : v.toFixed(3)) }, ...p.series],
+        plugins: [markersPlugin(() => this.markers, labels && i === 0)],
         hooks: {
-          setScale: [(u, key) => { if (key === "x") this._syncScale(u); }],
-          setCursor: [(u) => { if (onCursor && u.cursor.idx != null) onCursor(u.cursor.idx, u); }],
+          setScale: [(u, k) => { if (k === "x") this._syncScale(u); }],
+          setCursor: [(u) => { if (this.onCursor && u.cursor.idx != null && u === this._cursorSource(u)) this.onCursor(u.cursor.idx, u.data[0][u.cursor.idx]); }],
         },
       };
-      const data = [[], ...p.series.map(() => [])];
-      const plot = new uPlot(opts, data, div);
-      sync.sub(plot);
-      this.plots.push(plot);
-    }
+      this.plots.push(new uPlot(opts, [[], ...p.series.map(() => [])], div));
+    });
     this._ro = new ResizeObserver(() => this.resize());
     this._ro.observe(container);
   }
+  _cursorSource(u) { return u; }
   _syncScale(src) {
     if (this._syncing) return;
     this._syncing = true;
     const { min, max } = src.scales.x;
-    for (const p of this.plots) if (p !== src) p.setScale("x", { min, max });
+    for (const p of this.plots) if (p !== src && (p.scales.x.min !== min || p.scales.x.max !== max)) p.setScale("x", { min, max });
     this._syncing = false;
   }
-  // data: {t: [...], <series name>: [...]}
+  // data: {t: [...], <key>: [...]}; a missing key is drawn as a gap.
   setData(data, resetScales = true) {
+    this.data = data;
     this.plots.forEach((plot, i) => {
-      const cols = [data.t, ...this.panels[i].series.map((n) => data[n] || new Array(data.t.length).fill(null))];
+      const cols = [data.t, ...this.panels[i].series.map((s) => data[s.key] || new Array(data.t.length).fill(null))];
       plot.setData(cols, resetScales);
     });
   }
-  setMarkers(m) { this.markers = m; this.plots.forEach((p) => p.redraw(false)); }
+  setMarkers(m) { this.markers = m; this.plots.forEach((p) => p.redraw(false, false)); }
   zoom(min, max) { this.plots[0].setScale("x", { min, max }); }
+  xRange() { const s = this.plots[0].scales.x; return [s.min, s.max]; }
+  resetZoom() {
+    const xs = this.plots[0].data[0];
+    if (xs && xs.length) this.zoom(xs[0], xs[xs.length - 1]);
+  }
+  // Put the shared cursor at time t (the nearest sample); the other plots follow through the sync.
   setCursorTime(t) {
     const p = this.plots[0];
     const xs = p.data[0];
     if (!xs || !xs.length) return;
     let lo = 0, hi = xs.length - 1;
     while (lo < hi) { const mid = (lo + hi) >> 1; if (xs[mid] < t) lo = mid + 1; else hi = mid; }
-    p.setCursor({ left: p.valToPos(xs[lo], "x"), top: 10 });
+    const { min, max } = p.scales.x;
+    if (xs[lo] < min || xs[lo] > max) {  // keep the cursor on screen when zoomed
+      const w = max - min;
+      this.zoom(Math.max(xs[0], xs[lo] - w / 2), Math.max(xs[0], xs[lo] - w / 2) + w);
+    }
+    this._quiet = true;
+    p.setCursor({ left: p.valToPos(xs[lo], "x"), top: Math.max(1, p.bbox.height / devicePixelRatio / 2) });
+    this._quiet = false;
   }
-  resize() { const w = plotWidth(this.container); for (const p of this.plots) p.setSize({ width: w, height: p.height }); }
+  resize() {
+    const w = plotWidth(this.container);
+    for (const p of this.plots) if (Math.abs(p.width - w) > 1) p.setSize({ width: w, height: p.height });
+  }
+  redraw() { for (const p of this.plots) p.redraw(false, true); }
   destroy() { this._ro.disconnect(); for (const p of this.plots) p.destroy(); this.plots = []; }
 }
 
-// Fixed-capacity ring buffers per channel; the plot redraws at most every `intervalMs` (display rate).
+// Bounded per-channel buffers: plain arrays (what uPlot draws without a copy), trimmed to `capacity`
+// samples in chunks so that appending stays O(1) amortised. NaN is stored as null (a gap).
 export class LiveBuffers {
-  constructor(channels, capacity = 4096) {
+  constructor(channels, capacity = 32768) {
     this.channels = channels;
     this.capacity = capacity;
-    this.buf = Object.fromEntries(channels.map((c) => [c, new Float64Array(capacity)]));
-    this.start = 0;
-    this.length = 0;
+    this.clear();
   }
-  clear() { this.start = 0; this.length = 0; }
-  push(row) { // row: {channel: value}
-    const i = (this.start + this.length) % this.capacity;
-    for (const c of this.channels) this.buf[c][i] = row[c] ?? NaN;
-    if (this.length < this.capacity) this.length++; else this.start = (this.start + 1) % this.capacity;
-  }
-  // Ordered plain arrays (uPlot wants arrays in x order); NaN becomes null (a gap).
-  arrays() {
-    const out = {};
-    for (const c of this.channels) {
-      const src = this.buf[c], a = new Array(this.length);
-      for (let j = 0; j < this.length; j++) { const v = src[(this.start + j) % this.capacity]; a[j] = Number.isFinite(v) ? v : null; }
-      out[c] = a;
+  clear() { this.data = Object.fromEntries(this.channels.map((c) => [c, []])); this.dropped = 0; }
+  get length() { return this.data[this.channels[0]].length; }
+  push(row) {
+    for (const c of this.channels) { const v = row[c]; this.data[c].push(v === undefined || v === null || Number.isNaN(v) ? null : v); }
+    const excess = this.length - this.capacity;
+    if (excess > this.capacity / 8) {
+      for (const c of this.channels) this.data[c].splice(0, excess);
+      this.dropped += excess;
     }
-    return out;
   }
+  last(c) { const a = this.data[c]; return a.length ? a[a.length - 1] : null; }
 }
 
+// Live plots: samples go into bounded buffers as they arrive; the plots redraw on the next animation
+// frame when something new came (at display rate, never per sample). `window_s` limits the x span to the
+// last seconds (a strip chart); null shows the whole pass (its expected length when known).
 export class LivePlots {
-  constructor(container, panels, channels, { capacity = 4096, intervalMs = 100 } = {}) {
-    this.stack = new StackedPlots(container, panels, { height: 150 });
+  constructor(container, panels, channels, { capacity = 32768, height = 150, window_s = null } = {}) {
+    this.window_s = window_s;
+    this.expected_s = null;
     this.buffers = new LiveBuffers(channels, capacity);
+    this.stack = new StackedPlots(container, panels, { height, drag: false, labels: true });
     this.dirty = false;
-    this.intervalMs = intervalMs;
-    this.frames = 0;
-    this._last = 0;
-    const loop = (ts) => {
+    this.stats = { frames: 0, draws: 0, drawMs: 0, maxDrawMs: 0, samples: 0 };
+    const loop = () => {
       if (this._stopped) return;
-      if (this.dirty && ts - this._last >= this.intervalMs) {
-        this._last = ts;
+      this.stats.frames++;
+      if (this.dirty) {
         this.dirty = false;
-        this.stack.setData(this.buffers.arrays(), true);
-        this.frames++;
+        const t0 = performance.now();
+        this._draw();
+        const ms = performance.now() - t0;
+        this.stats.draws++; this.stats.drawMs += ms; this.stats.maxDrawMs = Math.max(this.stats.maxDrawMs, ms);
       }
       this._raf = requestAnimationFrame(loop);
     };
     this._raf = requestAnimationFrame(loop);
   }
-  push(row) { this.buffers.push(row); this.dirty = true; }
+  // The x span: the last window_s seconds (filling from the left), or the whole pass as expected.
+  xSpan() {
+    const t = this.buffers.data.t;
+    const lo = t.length ? t[0] : 0, hi = t.length ? t[t.length - 1] : 0;
+    if (this.window_s) { const a = Math.max(lo, hi - this.window_s); return [a, Math.max(hi, a + this.window_s)]; }
+    return [lo, Math.max(hi, this.expected_s || 0, lo + 1)];
+  }
+  _draw() {
+    const [min, max] = this.xSpan();
+    for (const p of this.stack.plots) p.batch(() => {
+      const i = this.stack.plots.indexOf(p);
+      const d = this.buffers.data;
+      p.setData([d.t, ...this.stack.panels[i].series.map((s) => d[s.key])], false);
+      p.setScale("x", { min, max });
+    });
+  }
+  push(row) { this.buffers.push(row); this.stats.samples++; this.dirty = true; }
   clear() { this.buffers.clear(); this.dirty = true; }
+  setMarkers(m) { this.stack.setMarkers(m); }
+  setWindow(s) { this.window_s = s; this.dirty = true; }
   destroy() { this._stopped = true; cancelAnimationFrame(this._raf); this.stack.destroy(); }
 }
 
-// One plot with arbitrary x (e.g. frequency, displacement): [{label, x, y, points, bold}]
-export function xyPlot(container, { title, xlabel, ylabel, series, height = 220, logx = false }) {
-  const xs = Array.from(new Set(series.flatMap((s) => s.x))).sort((a, b) => a - b);
-  const index = new Map(xs.map((x, i) => [x, i]));
-  const cols = series.map((s) => { const a = new Array(xs.length).fill(null); s.x.forEach((x, i) => { a[index.get(x)] = s.y[i]; }); return a; });
+// Crosses and dots drawn over an x-y plot for series given as points (e.g. the sine tests of table 2).
+function markerPlugin(series) {
+  return {
+    hooks: {
+      draw: (u) => {
+        const { ctx } = u;
+        const { left, top, width, height } = u.bbox;
+        ctx.save();
+        ctx.beginPath(); ctx.rect(left, top, width, height); ctx.clip();
+        series.forEach((s, si) => {
+          if (!s.marker || !u.series[si + 1].show) return;
+          const r = (s.marker === "cross" ? 5 : 2) * devicePixelRatio;
+          ctx.strokeStyle = ctx.fillStyle = s.stroke;
+          ctx.lineWidth = 1.6 * devicePixelRatio;
+          ctx.beginPath();
+          for (let i = 0; i < s.x.length; i++) {
+            if (s.x[i] == null || s.y[i] == null) continue;
+            const px = u.valToPos(s.x[i], "x", true), py = u.valToPos(s.y[i], "y", true);
+            if (!Number.isFinite(px) || !Number.isFinite(py)) continue;
+            if (s.marker === "cross") { ctx.moveTo(px - r, py - r); ctx.lineTo(px + r, py + r); ctx.moveTo(px - r, py + r); ctx.lineTo(px + r, py - r); }
+            else { ctx.moveTo(px + r, py); ctx.arc(px, py, r, 0, 2 * Math.PI); }
+          }
+          if (s.marker === "cross") ctx.stroke(); else ctx.fill();
+        });
+        ctx.restore();
+      },
+    },
+  };
+}
+
+// One plot with its own x (frequency, displacement): series [{label, x, y, marker: "cross"|"dot", bold, stroke,
+// dash, gapAbove}]. Lines are drawn by uPlot on the union of their x; marker series (points, e.g. the sine
+// tests or a hysteresis loop) are drawn by a hook from their own arrays, and the scales take them in.
+// gapAbove: no line between neighbours further apart than this in y (the phase display's reset at -360°).
+export function xyPlot(container, { title, xlabel, ylabel, series, height = 220, logx = false, yRange = null }) {
+  const okx = (v) => v != null && Number.isFinite(v) && (!logx || v > 0);
+  const styled = series.map((s, i) => ({ ...runStyle(i), ...s }));
+  const rows = [];
+  styled.forEach((s, si) => {
+    if (s.marker) return;
+    let prev = null;
+    s.x.forEach((x, i) => {
+      const y = s.y[i];
+      if (!okx(x)) return;
+      if (s.gapAbove && prev && y != null && prev[1] != null && Math.abs(y - prev[1]) > s.gapAbove) rows.push([(prev[0] + x) / 2, si, null]);
+      rows.push([x, si, y]);
+      prev = [x, y];
+    });
+  });
+  const ext = (vals) => { let lo = Infinity, hi = -Infinity; for (const v of vals) if (v != null && Number.isFinite(v)) { if (v < lo) lo = v; if (v > hi) hi = v; } return [lo, hi]; };
+  // empty rows at the markers' extreme x, so that the auto-ranged x axis takes them in
+  const lineX = ext(rows.map((r) => r[0]));
+  const markX = ext(styled.filter((s) => s.marker).flatMap((s) => s.x.filter(okx)));
+  if (markX[0] < lineX[0]) rows.push([markX[0], -1, null]);
+  if (markX[1] > lineX[1]) rows.push([markX[1], -1, null]);
+  rows.sort((a, b) => a[0] - b[0]);
+  const xs = rows.map((r) => r[0]);
+  const cols = styled.map((s, si) => rows.map((r) => (r[1] === si ? r[2] : null)));
+  const allY = ext(styled.flatMap((s) => s.y));
+  const pad = (lo, hi) => { const d = (hi - lo) || Math.abs(hi) || 1; return [lo - 0.05 * d, hi + 0.05 * d]; };
   const div = document.createElement("div");
   div.className = "plot";
   container.append(div);
   const opts = {
     title, width: plotWidth(container), height,
-    scales: { x: { time: false, distr: logx ? 3 : 1 } },
-    axes: [{ label: xlabel, stroke: "#333", grid: { stroke: "#d0d0d0" } }, { label: ylabel, stroke: "#333", grid: { stroke: "#d0d0d0" } }],
-    series: [{ label: xlabel }].concat(series.map((s, i) => ({
-      label: s.label, stroke: INK[i % INK.length], width: s.bold ? 3 : 1.2, spanGaps: !s.points,
-      points: s.points ? { show: true, size: 9, stroke: INK[i % INK.length], fill: "#fff" } : { show: false },
-      paths: s.points ? () => null : undefined,
+    cursor: { drag: { x: true, y: false }, points: { show: false } },
+    scales: {
+      x: { time: false, distr: logx ? 3 : 1 },
+      y: { range: yRange || ((u, lo, hi) => pad(Math.min(lo ?? allY[0], allY[0]), Math.max(hi ?? allY[1], allY[1]))) },
+    },
+    axes: [{ ...AXIS, label: xlabel, size: 44, labelSize: 18 }, { ...AXIS, label: ylabel, size: 58, labelSize: 18 }],
+    series: [{ label: xlabel, value: (u, v) => num(v) }].concat(styled.map((s) => ({
+      label: s.label, stroke: s.stroke, width: s.bold ? 3.2 : (s.width || 1.3), dash: s.marker ? undefined : s.dash,
+      spanGaps: !s.gapAbove, points: { show: false }, value: (u, v) => num(v),
+      ...(s.marker ? { paths: () => null } : {}),
     }))),
+    plugins: [markerPlugin(styled)],
   };
-  return new uPlot(opts, [xs, ...cols], div);
+  const plot = new uPlot(opts, [xs, ...cols], div);
+  const ro = new ResizeObserver(() => { const w = plotWidth(container); if (Math.abs(plot.width - w) > 1) plot.setSize({ width: w, height }); });
+  ro.observe(container);
+  const destroy = plot.destroy.bind(plot);
+  plot.destroy = () => { ro.disconnect(); destroy(); };
+  return plot;
 }

@@ -54,8 +54,11 @@ class ToolScene:
     # -- static scene, sent once ----------------------------------------------
     def _build(self):
         sc = self.server.scene
-        self.server.gui.configure_theme(control_layout="collapsible", control_width="small", show_logo=False,
-                                        show_share_button=False, brand_color=(90, 90, 90))
+        self.server.gui.configure_theme(control_width="small", show_logo=False, show_share_button=False,
+                                        brand_color=(90, 90, 90))
+        main_panel = getattr(self.server.gui, "main_panel", None)  # viser >= 1.1: minimised, the scene stays clear
+        if main_panel is not None:
+            main_panel.minimize()
         sc.set_up_direction("+z")
         L = WORKPIECE_LENGTH_MM * MM
         sc.add_box("/work", color=(185, 185, 185), dimensions=(L, 0.08, 0.02), position=(L / 2, 0.0, -0.0101))

@@ -1,113 +1,223 @@
-// Live: the pass state, start a pass from stored objects, live plots at display rate, the 3D view.
-import { get, post, ApiError } from "../api.js";
-import { h, fmt } from "../dom.js";
+// Live: start a pass from stored objects, the pass's live plots (drawn at display rate from bounded
+// buffers), the running RMS error and the current force, faults with their cause and values, the 3D view.
+import { get, post, qs, vizUrl, ApiError } from "../api.js";
+import { h, fmt, fixed, field, readout, options } from "../dom.js";
 import { LivePlots } from "../plots.js";
+import { describeFault, refreshCell } from "../app.js";
 
-const CHANNELS = ["t", "r", "y", "e", "u", "psi"];
+const CHANNELS = ["t", "r", "y", "psi", "e", "u", "d"];
+const T = 0.028;
+const WINDOWS = [["whole pass", ""], ["last 60 s", "60"], ["last 10 s", "10"]];
+const VIZ_KEY = "grindforce.live.viz";
 
 export async function mount(root, ctx) {
-  const err = h("div.error-box");
+  const err = h("div.error-box#live-error");
   const pick = { profile: h("select#pick-profile"), config: h("select#pick-config"), model: h("select#pick-model") };
   const startBtn = h("button.primary#start", { type: "button" }, "Start pass");
+  const resetBtn = h("button#reset", { type: "button" }, "Reset");
   const tareBtn = h("button#tare", { type: "button" }, "Tare sensor");
-  const resetBtn = h("button#reset", { type: "button" }, "Reset fault");
-  const readouts = {
-    force: h("div.v#ro-force", "—"), ref: h("div.v#ro-ref", "—"), rms: h("div.v#ro-rms", "—"),
-    tick: h("div.v#ro-tick", "—"), late: h("div.v#ro-late", "—"),
-  };
-  const ro = (k, label) => h("div.readout", h("div.k", label), readouts[k]);
+  const operator = ctx.can("operator");
+  const windowSel = h("select#live-window", ...WINDOWS.map(([l, v]) => h("option", { value: v }, l)));
+  const v = (id) => h(`span.v#${id}`, "—");
+  const ro = { y: v("ro-force"), r: v("ro-ref"), e: v("ro-error"), rms: v("ro-rms"), u: v("ro-u"), k: v("ro-tick"), late: v("ro-late") };
   const plotsEl = h("div#live-plots");
-  const runLink = h("span.muted#live-run");
-  root.append(
-    h("div.row",
-      h("div.col",
-        h("div.panel",
-          h("h2", "Pass"),
-          h("div.toolbar",
-            h("div", h("label", { for: "pick-profile" }, "Force profile"), pick.profile),
-            h("div", h("label", { for: "pick-config" }, "Law configuration"), pick.config),
-            h("div", h("label", { for: "pick-model" }, "Compliance model"), pick.model),
-            startBtn, tareBtn, resetBtn),
-          err, runLink),
-        h("div.panel", h("h2", "Now"), h("div.readouts", ro("force", "force y (N)"), ro("ref", "desired r (N)"),
-          ro("rms", "running RMS error (N)"), ro("tick", "tick k"), ro("late", "tick lateness p99 (ms)"))),
-        h("div.panel", h("h2", "Force, error and correction"), plotsEl)),
-      h("div.col", { style: "max-width:560px" },
-        h("div.panel", h("h2", "Tool and work (3D)"),
-          h("iframe.viz#viz-live", { src: "/viz/", title: "3D view of the tool" }),
-          h("div.muted", "Force arrow red (measured), gray (desired); tool-z displacements exaggerated 10x.")))),
-  );
+  const runInfo = h("div.muted#live-run");
+  const faultBox = h("div.alarm-box.hidden#live-fault");
+  const vizOn = localStorage.getItem(VIZ_KEY) !== "0";
+  const vizToggle = h("input#viz-toggle", { type: "checkbox" });
+  vizToggle.checked = vizOn;
+  const vizHost = h("div#viz-host");
+
+  const passPanel = h("div.panel#pass-panel", h("h2", "Pass"),
+    operator
+      ? h("div.toolbar",
+          field("Force profile", pick.profile), field("Law configuration", pick.config), field("Compliance model", pick.model),
+          h("div.actions", startBtn, resetBtn, tareBtn))
+      : h("p.muted#viewer-note", `Your role (${ctx.me.role}) can watch passes; operators start them.`),
+    err, runInfo);
+
+  root.append(h("div.row",
+    h("div.col.grow",
+      passPanel,
+      h("div.panel", h("div.readouts#readouts",
+        readout("force y", ro.y, "N"), readout("desired r", ro.r, "N"), readout("error y − r", ro.e, "N"),
+        readout("running RMS error", ro.rms, "N"), readout("correction u", ro.u, "mm"), readout("tick k", ro.k),
+        readout("tick lateness p99", ro.late, "ms"))),
+      faultBox,
+      h("div.panel", h("div.panel-head", h("h2", "Force, error and correction"), h("div.inline", h("label", { for: "live-window" }, "span"), windowSel)), plotsEl)),
+    h("div.col.side",
+      h("div.panel", h("div.panel-head", h("h2", "Tool and work (3D)"), h("label.inline", vizToggle, " show")), vizHost,
+        h("p.muted.small", "Measured force arrow (red) and desired (gray) at the contact; tool-z displacements ×10.")),
+      h("div.panel", h("h2", "Cell"), h("table.kv#cell-table", h("tbody"))))));
 
   const plots = new LivePlots(plotsEl, [
-    { title: "force", unit: "N", series: ["r", "y", "psi"] },
-    { title: "error y - r", unit: "N", series: ["e"] },
-    { title: "correction u", unit: "mm", series: ["u"] },
-  ], CHANNELS, { capacity: 4096, intervalMs: 100 });
+    { title: "Force", unit: "N", series: ["r", "y", "psi"], height: 190 },
+    { title: "Error y − r", unit: "N", series: ["e"] },
+    { title: "Commanded correction", unit: "mm", series: ["u", "d"] },
+  ], CHANNELS, { capacity: 32768 });
+  window.grindforceLive = plots; // for tests and the frame-time benchmark
 
-  // Stored objects to pick from
-  const fill = (sel, items, label) => {
-    sel.replaceChildren(...items.map((it) => h("option", { value: it.id }, label(it))));
-  };
-  try {
-    const [profiles, configs, models] = await Promise.all([
-      get("/api/profiles?limit=200"), get("/api/controller-configs?limit=200"), get("/api/compliance-models?limit=200"),
-    ]);
-    const items = (x) => (Array.isArray(x) ? x : x.items || []);
-    fill(pick.profile, items(profiles), (p) => `${p.name} (${p.kind || p.params?.kind || ""})`);
-    fill(pick.config, items(configs), (c) => `${c.name} (${c.law || c.kind || c.params?.kind || ""})`);
-    fill(pick.model, items(models), (m) => `${m.name}`);
-  } catch (e) { err.textContent = `Could not load stored objects: ${e.message}`; }
+  windowSel.addEventListener("change", () => plots.setWindow(windowSel.value ? Number(windowSel.value) : null));
 
-  let sumSq = 0, count = 0;
-  const legal = () => ctx.cell.legal || [];
+  function showViz() {
+    if (vizToggle.checked) {
+      if (!vizHost.firstChild) vizHost.append(h("iframe.viz#viz-live", { src: vizUrl(), title: "3D view of the tool and the work" }));
+    } else vizHost.replaceChildren(h("p.muted", "3D view hidden."));
+  }
+  vizToggle.addEventListener("change", () => { localStorage.setItem(VIZ_KEY, vizToggle.checked ? "1" : "0"); vizHost.replaceChildren(); showViz(); });
+  showViz();
+
+  // -- the pass being watched: its samples, RMS and state markers ------------------------------
+  let current = null;   // run id whose samples are in the plots
+  let lastK = -1, sumSq = 0, count = 0;
+  let markers = [];
+  function reset(runId, ticks = null) {
+    current = runId; lastK = -1; sumSq = 0; count = 0; markers = [];
+    plots.clear();
+    plots.expected_s = ticks ? ticks * T : null;
+    plots.setMarkers(markers);
+    for (const el of Object.values(ro)) el.textContent = "—";
+  }
+  function addRow(r) {
+    if (r.k <= lastK) return;   // already shown (a backfill overlapping the stream)
+    lastK = r.k;
+    const e = r.r != null && r.y != null && Number.isFinite(r.r) && Number.isFinite(r.y) ? r.y - r.r : null;
+    if (e !== null && r.state === "FORCE_CONTROL") { sumSq += e * e; count++; }
+    plots.push({ t: r.t, r: r.r, y: r.y, psi: r.psi, e, u: r.u, d: r.d });
+    if (markers.length === 0 || markers[markers.length - 1].label !== r.state) {
+      markers.push({ x: r.t, label: r.state, alarm: r.state === "FAULTED" });
+      plots.setMarkers(markers);
+    }
+  }
+  function showNow(r) {
+    ro.y.textContent = fixed(r.y, 2); ro.r.textContent = fixed(r.r, 2);
+    ro.e.textContent = r.r != null && r.y != null ? fixed(r.y - r.r, 3) : "—";
+    ro.u.textContent = fixed(r.u, 3);
+    ro.k.textContent = String(r.k);
+    ro.rms.textContent = count ? fixed(Math.sqrt(sumSq / count), 3) : "—";
+  }
+  const STATES = ["IDLE", "ARMED", "APPROACH", "FORCE_CONTROL", "DEPART", "COMPLETE", "ABORTED", "FAULTED"];
+
+  // Joining mid-pass (or after one): the stored samples first, then the stream carries on.
+  async function backfill(runId) {
+    try {
+      const run = await get(`/api/runs/${runId}`);
+      reset(runId, run.ticks);
+      const tr = await get(`/api/runs/${runId}/trace?${qs({ channels: ["k", "t", "r", "y", "psi", "u", "d", "state"] })}`);
+      const c = tr.channels;
+      let last = null;
+      for (let i = 0; i < c.k.length; i++) {
+        last = { k: c.k[i], t: c.t[i], r: c.r[i], y: c.y[i], psi: c.psi[i], u: c.u[i], d: c.d[i], state: STATES[c.state[i]] || "?" };
+        addRow(last);
+      }
+      if (last) showNow(last);
+      showRun(run);
+      if (run.fault) { ending = { fault: run.fault, retract: run.metrics?.retract || null }; showFault(); }
+    } catch (e) { /* the run may not have samples yet; the stream fills in */ }
+  }
+
+  function showRun(run) {
+    runInfo.replaceChildren("Run ", h("a", { href: `#/runs/${run.id}` }, `#${run.id}`),
+      ` · ${run.law || run.spec?.law?.kind || ""} · ${run.ticks} ticks (${fmt(run.ticks * T)} s)` + (run.status ? ` · ${run.status}` : ""));
+  }
+
+  // The end of the last pass when it was not COMPLETE: the trip (cause, values) or the abort, and the retract.
+  let ending = null;  // the run record's fault and retract, from the result event
+  function showFault() {
+    const s = ctx.cell.state;
+    if (s !== "FAULTED" && s !== "ABORTED") { faultBox.classList.add("hidden"); return; }
+    const f = ctx.cell.fault || ending?.fault;
+    const retract = ending?.retract;
+    faultBox.classList.remove("hidden");
+    faultBox.classList.toggle("warn", s === "ABORTED");
+    faultBox.replaceChildren(
+      h("strong", s === "FAULTED" ? "SAFETY TRIP — the tool retracted. " : "ABORTED — the tool retracted. "),
+      f ? describeFault(f) : "",
+      retract ? h("div.small", `Retract: clear of the work after ${retract.cleared_after_ticks ?? "?"} ticks` + (retract.in_contact ? " (still in contact!)" : ", out of contact.")) : "",
+      operator ? h("div.small", "Reset to arm again.") : "");
+  }
+
   function gate() {
-    const operator = ctx.can("operator");
-    startBtn.classList.toggle("hidden", !operator);
-    tareBtn.classList.toggle("hidden", !operator);
-    resetBtn.classList.toggle("hidden", !operator);
-    for (const s of Object.values(pick)) s.disabled = !operator;
-    startBtn.disabled = !(legal().includes("arm") || legal().includes("start"));
-    tareBtn.disabled = !legal().includes("tare");
-    resetBtn.disabled = !legal().includes("reset");
+    const legal = ctx.cell.legal || [];
+    startBtn.disabled = !legal.includes("arm") || !pick.profile.value || !pick.config.value || !pick.model.value;
+    resetBtn.disabled = !legal.includes("reset");
+    tareBtn.disabled = !legal.includes("tare");
+    for (const s of Object.values(pick)) s.disabled = !legal.includes("arm");
+    showFault();
+  }
+
+  async function cellTable() {
+    const c = await refreshCell();
+    if (!c) return;
+    const rows = [["cell", `${c.name} (${c.backend})`], ["worker", c.alive ? `running, pid ${c.worker_pid}` : "not running"],
+      ["force cap", `${fmt(c.limits.force_cap)} N`], ["step limit", `${fmt(c.limits.max_step)} mm/tick`],
+      ["correction", `${fmt(c.limits.min_correction)} … ${fmt(c.limits.max_correction)} mm`],
+      ["live clients", String(c.clients)], ["3D view", c.viz_updates === null ? "off" : `${c.viz_clients} viewer(s), ${c.viz_updates} updates`]];
+    const body = root.querySelector("#cell-table tbody");
+    if (!body) return; // the view has gone
+    body.replaceChildren(...rows.map(([k, val]) => h("tr", h("th", k), h("td", val))));
+  }
+
+  // -- stored objects to pick from --------------------------------------------------------------
+  if (operator) {
+    try {
+      const [profiles, configs, models] = await Promise.all([
+        get("/api/profiles?limit=1000"), get("/api/controller-configs?limit=1000"), get("/api/compliance-models?limit=1000"),
+      ]);
+      options(pick.profile, profiles.items, { label: (p) => `${p.name} — ${p.kind}, ${fmt(p.duration_s)} s, peak ${fmt(p.peak_force)} N`, empty: profiles.items.length ? null : "(no stored profiles: create one)" });
+      options(pick.config, configs.items, { label: (c) => `${c.name} — ${c.law.kind}`, empty: configs.items.length ? null : "(no law configurations: create one)" });
+      options(pick.model, models.items, { label: (m) => `${m.name} — a ${fmt(m.a)} /mm, b ${fmt(m.b)} N/mm` });
+      const saved = JSON.parse(localStorage.getItem("grindforce.live.pick") || "{}");
+      for (const [k, sel] of Object.entries(pick)) if (saved[k] && [...sel.options].some((o) => o.value === saved[k])) sel.value = saved[k];
+      for (const sel of Object.values(pick)) sel.addEventListener("change", () => { gate(); localStorage.setItem("grindforce.live.pick", JSON.stringify(Object.fromEntries(Object.entries(pick).map(([k, s]) => [k, s.value])))); });
+    } catch (e) { err.textContent = `Could not load the stored objects: ${e.message}`; }
   }
   gate();
+  cellTable();
+  const cellTimer = setInterval(cellTable, 5000);
+  if (ctx.cell.run_id) backfill(ctx.cell.run_id);
 
   startBtn.addEventListener("click", async () => {
     err.textContent = "";
+    startBtn.disabled = true;
     try {
       const run = await post("/api/runs", {
-        profile_id: Number(pick.profile.value), controller_config_id: Number(pick.config.value),
-        compliance_model_id: Number(pick.model.value),
+        profile_id: Number(pick.profile.value), controller_config_id: Number(pick.config.value), compliance_model_id: Number(pick.model.value),
       });
-      plots.clear(); sumSq = 0; count = 0;
-      runLink.replaceChildren("Run ", h("a", { href: `#/runs/${run.id}` }, `#${run.id}`), ` ${run.status || ""}`);
-    } catch (e) { err.textContent = e instanceof ApiError ? `${e.status === 409 ? "Busy: " : ""}${e.message}` : e.message; }
+      if (current !== run.id) reset(run.id, run.ticks);
+      showRun({ ...run, law: run.spec?.law?.kind });
+    } catch (e) {
+      err.textContent = e instanceof ApiError && e.status === 409 ? `The cell is busy: ${e.message}` : e.message;
+    } finally { gate(); }
   });
-  tareBtn.addEventListener("click", async () => { try { await post("/api/cell/tare"); } catch (e) { err.textContent = e.message; } });
-  resetBtn.addEventListener("click", async () => { try { await post("/api/cell/reset"); } catch (e) { err.textContent = e.message; } });
+  resetBtn.addEventListener("click", async () => { err.textContent = ""; try { await post("/api/cell/reset"); } catch (e) { err.textContent = e.message; } });
+  tareBtn.addEventListener("click", async () => { err.textContent = ""; try { await post("/api/cell/tare"); } catch (e) { err.textContent = e.message; } });
 
   const off = ctx.on((ev) => {
-    if (ev.type === "state") { gate(); if (ev.state === "ARMED" || ev.state === "APPROACH") { plots.clear(); sumSq = 0; count = 0; } }
-    if (ev.type === "stats" && ev.p99_ms !== undefined) readouts.late.textContent = fmt(ev.p99_ms, 3);
-    if (ev.type !== "samples") return;
+    if (ev.type === "state") { if (ev.state === "ARMED") ending = null; gate(); return; }
+    if (ev.type === "fault") { showFault(); return; }
+    if (ev.type === "stats") { if (ev.p99_ms != null) ro.late.textContent = fixed(ev.p99_ms, 3); return; }
+    if (ev.type === "result") {
+      const rec = ev.record || {};
+      ending = { fault: rec.fault || rec.aborted || null, retract: rec.retract || null };
+      showFault();
+      cellTable();
+      if (Number(ev.run_id) === current) get(`/api/runs/${current}`).then(showRun).catch(() => {});
+      return;
+    }
+    if (ev.type !== "samples" || !ev.rows.length) return;
+    const id = Number(ev.run_id);
+    if (id !== current) {  // a pass started elsewhere (another console, a script)
+      reset(id, null);
+      get(`/api/runs/${id}`).then((run) => { plots.expected_s = run.ticks * T; showRun(run); }).catch(() => {});
+    }
     const col = Object.fromEntries(ev.columns.map((c, i) => [c, i]));
     let last = null;
     for (const row of ev.rows) {
-      const r = row[col.r], y = row[col.y];
-      const e = y - r;
-      if (Number.isFinite(e)) { sumSq += e * e; count++; }
-      plots.push({ t: row[col.t], r, y, e, u: row[col.u], psi: row[col.psi] });
-      last = row;
+      last = { k: row[col.k], t: row[col.t], r: row[col.r], y: row[col.y], psi: row[col.psi], u: row[col.u], d: row[col.d], state: row[col.state] };
+      addRow(last);
     }
-    if (last) {
-      readouts.force.textContent = fmt(last[col.y], 4);
-      readouts.ref.textContent = fmt(last[col.r], 4);
-      readouts.tick.textContent = String(last[col.k]);
-      readouts.rms.textContent = count ? fmt(Math.sqrt(sumSq / count), 3) : "—";
-      const late = col.lateness_ms !== undefined ? last[col.lateness_ms] : undefined;
-      if (late !== undefined) readouts.late.title = `last tick lateness ${fmt(late, 3)} ms`;
-    }
+    if (last) showNow(last);
   });
-  window.grindforceLive = plots; // exposed for tests and the frame-time benchmark
-  return () => { off(); plots.destroy(); delete window.grindforceLive; };
+  return () => { off(); clearInterval(cellTimer); plots.destroy(); delete window.grindforceLive; };
 }

@@ -1,126 +1,159 @@
-// Profiles: list, create and edit every profile kind with a live preview and the table 5 presets.
-import { get, post, put, del, ApiError } from "../api.js";
-import { h, fmt } from "../dom.js";
+// Profiles: list, create and edit every profile kind (forms from the server's schemas) with a live
+// preview, the thesis' table 5 presets at hand, and validation messages next to the field they name.
+import { get, post, patch, del, qs, ApiError } from "../api.js";
+import { h, fmt, fmtDuration, field } from "../dom.js";
 import { schemaForm } from "../forms.js";
 import { StackedPlots } from "../plots.js";
 
-const LIST_FIELDS = { samples: ["values"], spatial: ["positions", "forces"] };
+export function describeProfile(p) {
+  switch (p.kind) {
+    case "sinusoid": return `sine ${fmt(p.frequency)} Hz, ${fmt(p.offset)} to ${fmt(p.offset + 2 * p.amplitude)} N`;
+    case "step": return `step ${fmt(p.initial)} → ${fmt(p.final)} N at ${fmt(p.step_time)} s`;
+    case "constant": return `constant ${fmt(p.value)} N`;
+    case "ramp": return `ramp ${fmt(p.start)} → ${fmt(p.end)} N at ${fmt(p.slope)} N/s`;
+    case "samples": return `${(p.values || []).length} samples`;
+    case "spatial": return `${(p.positions || []).length} points over ${fmt((p.positions || []).slice(-1)[0])} mm`;
+    default: return p.kind;
+  }
+}
 
 export async function mount(root, ctx) {
-  const err = h("div.error-box");
-  const notice = h("div.notice");
-  const tbody = h("tbody");
-  const kindSel = h("select#p-kind");
-  const nameIn = h("input#p-name", { placeholder: "name" });
-  const nameErr = h("div.field-error");
-  const presetSel = h("select#p-preset", h("option", { value: "" }, "— table 5 presets —"));
-  const formHost = h("div#p-form");
-  const listHost = h("div#p-lists");
-  const formErr = h("div.error-box#p-form-error");
-  const saveBtn = h("button.primary#p-save", { type: "button" }, "Save profile");
-  const newBtn = h("button#p-new", { type: "button" }, "New");
-  const previewEl = h("div#p-preview");
   const canEdit = ctx.can("engineer");
-  let editing = null; // id of the profile being edited
+  const err = h("div.error-box");
+  const notice = h("div.notice#p-notice");
+  const tbody = h("tbody");
+  const presetBody = h("tbody");
+  const kindSel = h("select#p-kind");
+  const nameIn = h("input#p-name", { placeholder: "a name for this profile", autocomplete: "off" });
+  const nameErr = h("div.field-error#p-name-err");
+  const descIn = h("input#p-description", { placeholder: "optional" });
+  const formHost = h("div#p-form");
+  const formErr = h("div.error-box#p-form-error");
+  const saveBtn = h("button.primary#p-save", { type: "button" }, "Save");
+  const saveNewBtn = h("button#p-save-new", { type: "button" }, "Save as new");
+  const newBtn = h("button#p-new", { type: "button" }, "New");
+  const delBtn = h("button#p-delete", { type: "button" }, "Delete");
+  const editTitle = h("h2#p-edit-title", "New profile");
+  const previewEl = h("div#p-preview");
+  const previewInfo = h("div.readouts.compact#p-preview-info");
+  let editing = null; // the stored profile being edited (or null: a new one)
   let form = null;
-  const lists = {};
 
   root.append(h("div.row",
-    h("div.col", h("div.panel", h("h2", "Stored profiles"), err,
-      h("table#profiles-table", h("thead", h("tr", h("th", "#"), h("th", "name"), h("th", "kind"), h("th.num", "ticks"), h("th.num", "max (N)"), h("th", ""))), tbody))),
-    h("div.col", h("div.panel", h("h2", canEdit ? "Create or edit" : "Profile (read only)"),
-      h("div.toolbar", h("div", h("label", { for: "p-kind" }, "Kind"), kindSel), h("div", h("label", { for: "p-preset" }, "Preset"), presetSel)),
-      h("label", { for: "p-name" }, "Name"), nameIn, nameErr, formHost, listHost, formErr, notice,
-      h("div.toolbar", canEdit ? saveBtn : "", canEdit ? newBtn : "")),
-      h("div.panel", h("h2", "Preview"), previewEl))));
+    h("div.col",
+      h("div.panel", h("h2", "Stored profiles"), err,
+        h("table#profiles-table", h("thead", h("tr", h("th.num", "#"), h("th", "name"), h("th", "kind"), h("th", "shape"),
+          h("th.num", "ticks"), h("th.num", "duration"), h("th.num", "peak (N)"))), tbody)),
+      h("div.panel", h("h2", "Thesis table 5 presets"),
+        h("p.muted.small", "Desired force signals of section 6.2 (1024 ticks of 28 ms). Click one to load it into the editor."),
+        h("table#presets-table", h("thead", h("tr", h("th", "preset"), h("th", "shape"), h("th.num", "peak (N)"))), presetBody))),
+    h("div.col.grow",
+      h("div.panel#p-editor", editTitle,
+        h("div.toolbar", field("Kind", kindSel), h("div.field.wide", h("label", { for: "p-name" }, "Name *"), nameIn, nameErr),
+          field("Description", descIn)),
+        formHost, formErr, notice,
+        canEdit ? h("div.toolbar.actions", saveBtn, saveNewBtn, newBtn, delBtn) : h("p.muted", "Engineers edit profiles; you can preview them.")),
+      h("div.panel", h("h2", "Preview"), previewInfo, previewEl))));
 
-  const schemas = await get("/api/profiles/schemas");   // {kind: JSON schema}
-  const presets = await get("/api/profiles/presets");   // [{name, params}]
-  kindSel.replaceChildren(...Object.keys(schemas).map((k) => h("option", { value: k }, k)));
-  presetSel.append(...presets.map((p, i) => h("option", { value: i }, p.name)));
-  const stack = new StackedPlots(previewEl, [{ title: "desired force r", unit: "N", series: ["r"] }], { height: 200 });
+  const [schemas, presets] = await Promise.all([get("/api/profiles/schemas"), get("/api/profiles/presets")]);
+  const kinds = Object.keys(schemas);
+  kindSel.replaceChildren(...kinds.map((k) => h("option", { value: k }, k)));
+  presetBody.replaceChildren(...presets.map((p) => {
+    const tr = h("tr.selectable", { dataset: { name: p.name } }, h("td", h("code", p.name)), h("td", describeProfile(p.profile)), h("td.num", fmt(p.peak_force)));
+    tr.addEventListener("click", () => edit(null, p.profile, p.name, "thesis table 5"));
+    return tr;
+  }));
+  const stack = new StackedPlots(previewEl, [{ title: "", unit: "N", series: [{ key: "r", label: "r desired (N)", stroke: "#111", width: 1.6 }] }], { height: 230 });
 
-  function params() {
-    const out = { kind: kindSel.value, ...form.values() };
-    for (const [name, ta] of Object.entries(lists)) {
-      const nums = ta.value.split(/[\s,;]+/).filter(Boolean).map(Number);
-      out[name] = nums;
-    }
-    return out;
-  }
-  let previewTimer = null;
-  function schedulePreview() { clearTimeout(previewTimer); previewTimer = setTimeout(preview, 150); }
+  function profile() { return { kind: kindSel.value, ...form.values() }; }
+  let timer = null, seq = 0;
+  const schedulePreview = () => { clearTimeout(timer); timer = setTimeout(preview, 200); };
   async function preview() {
-    formErr.textContent = "";
+    const mine = ++seq;
+    const p = profile();
+    if (form.localErrors()) return;
     try {
-      const p = await post("/api/profiles/preview", { params: params() });
-      stack.setData({ t: p.t, r: p.r });
-      form.clearErrors();
-      notice.textContent = `${p.r.length} ticks, ${fmt(p.t[p.t.length - 1], 4)} s, max ${fmt(Math.max(...p.r), 4)} N`;
-    } catch (e) { showErrors(e); }
+      const res = await post(`/api/profiles/preview?${qs({ max_points: 4000 })}`, { profile: p });
+      if (mine !== seq) return;
+      form.clearErrors(); formErr.textContent = "";
+      stack.setData({ t: res.t, r: res.r });
+      const peak = Math.max(...res.r), low = Math.min(...res.r);
+      previewInfo.replaceChildren(
+        h("div.readout", h("div.k", "ticks"), h("div.vline", h("span.v#pv-ticks", String(res.ticks)))),
+        h("div.readout", h("div.k", "duration"), h("div.vline", h("span.v", fmtDuration(res.ticks * 0.028)))),
+        h("div.readout", h("div.k", "range"), h("div.vline", h("span.v", `${fmt(low)} … ${fmt(peak)}`), h("span.unit", "N"))),
+        res.bucket > 1 ? h("div.muted.small", `min/max of every ${res.bucket} samples`) : "");
+      previewEl.dataset.points = String(res.t.length);
+    } catch (e) { if (mine === seq) showErrors(e); }
   }
   function showErrors(e) {
-    if (e instanceof ApiError && e.status === 422) {
-      const rest = form.showErrors(e.fieldErrors(), "params.");
-      const mine = e.fieldErrors();
-      nameErr.textContent = (mine.name || []).join("; ");
-      formErr.textContent = rest.filter((x) => !x.startsWith("name")).join("\n");
-    } else formErr.textContent = e.message;
-  }
-  function buildForm(kind, initial = {}) {
-    const schema = schemas[kind];
-    form = schemaForm(schema, initial, { onInput: schedulePreview });
-    formHost.replaceChildren(form.el);
-    listHost.replaceChildren();
-    for (const k of Object.keys(lists)) delete lists[k];
-    for (const name of LIST_FIELDS[kind] || []) {
-      const ta = h("textarea", { id: `p-${name}`, rows: 3, style: "width:100%", placeholder: "numbers separated by spaces or commas" });
-      ta.value = (initial[name] || []).join(", ");
-      ta.addEventListener("input", schedulePreview);
-      lists[name] = ta;
-      listHost.append(h("label", { for: `p-${name}` }, name), ta);
+    if (!(e instanceof ApiError) || e.status !== 422) { formErr.textContent = e.message; return; }
+    const map = e.fieldErrors(kinds);
+    nameErr.textContent = (map.name || []).join("; ");
+    nameIn.toggleAttribute("aria-invalid", !!map.name);
+    const inner = {}, rest = [];
+    for (const [loc, msgs] of Object.entries(map)) {
+      if (loc === "name") continue;
+      if (loc.startsWith("profile.")) inner[loc.slice(8)] = msgs;
+      else rest.push(`${loc === "profile" ? "" : loc + ": "}${msgs.join("; ")}`);
     }
-    if (!canEdit) for (const el of root.querySelectorAll("#p-form input, #p-form select, textarea, #p-name")) el.disabled = true;
+    formErr.textContent = [...form.showErrors(inner), ...rest].join("\n");
+  }
+
+  function buildForm(kind, initial = {}) {
+    kindSel.value = kind;
+    form = schemaForm(schemas[kind], initial, { onInput: schedulePreview, readOnly: !canEdit, idPrefix: "p" });
+    formHost.replaceChildren(form.el);
+    formErr.textContent = "";
     schedulePreview();
   }
+  function edit(row, prof, name, description = "") {
+    editing = row;
+    nameIn.value = name || ""; descIn.value = row ? row.description : description;
+    nameErr.textContent = ""; notice.textContent = "";
+    editTitle.textContent = row ? `Edit profile #${row.id}` : prof ? `New profile (from ${name})` : "New profile";
+    saveBtn.textContent = row ? "Save changes" : "Save";
+    saveNewBtn.classList.toggle("hidden", !row);
+    delBtn.classList.toggle("hidden", !row);
+    for (const tr of tbody.children) tr.classList.toggle("current", !!row && tr.dataset.id === String(row.id));
+    buildForm(prof ? prof.kind : kindSel.value || kinds[0], prof || {});
+  }
   kindSel.addEventListener("change", () => buildForm(kindSel.value));
-  presetSel.addEventListener("change", () => {
-    if (presetSel.value === "") return;
-    const p = presets[Number(presetSel.value)];
-    kindSel.value = p.params.kind;
-    nameIn.value = p.name;
-    editing = null;
-    buildForm(p.params.kind, p.params);
-  });
-  newBtn.addEventListener("click", () => { editing = null; nameIn.value = ""; buildForm(kindSel.value); });
-  saveBtn.addEventListener("click", async () => {
-    formErr.textContent = ""; nameErr.textContent = "";
+  nameIn.disabled = descIn.disabled = !canEdit;
+
+  async function save(asNew) {
+    formErr.textContent = ""; nameErr.textContent = ""; notice.textContent = "";
+    if (form.localErrors()) return;
+    const body = { name: nameIn.value.trim(), description: descIn.value, profile: profile() };
     try {
-      const body = { name: nameIn.value.trim(), params: params() };
-      const saved = editing ? await put(`/api/profiles/${editing}`, body) : await post("/api/profiles", body);
-      editing = saved.id;
-      notice.textContent = `Saved profile #${saved.id}`;
+      const saved = editing && !asNew ? await patch(`/api/profiles/${editing.id}`, body) : await post("/api/profiles", body);
       await load();
+      edit(saved, saved.profile, saved.name);
+      notice.textContent = `Saved profile #${saved.id} “${saved.name}”.`;
     } catch (e) { showErrors(e); }
+  }
+  saveBtn.addEventListener("click", () => save(false));
+  saveNewBtn.addEventListener("click", () => save(true));
+  newBtn.addEventListener("click", () => edit(null, null, ""));
+  delBtn.addEventListener("click", async () => {
+    if (!editing) return;
+    try { await del(`/api/profiles/${editing.id}`); notice.textContent = `Deleted profile #${editing.id}.`; edit(null, null, ""); await load(); }
+    catch (e) { formErr.textContent = e.status === 409 ? `Kept: ${e.message}` : e.message; }
   });
 
+  let rows = [];
   async function load() {
     try {
-      const page = await get("/api/profiles?limit=200");
-      const items = Array.isArray(page) ? page : page.items;
-      tbody.replaceChildren(...items.map((p) => {
-        const tr = h("tr.selectable", { dataset: { id: p.id } }, h("td", String(p.id)), h("td", p.name), h("td", p.params.kind),
-          h("td.num", p.ticks ?? "—"), h("td.num", fmt(p.max_force)),
-          h("td", canEdit ? h("button", { type: "button", onclick: async (ev) => {
-            ev.stopPropagation();
-            try { await del(`/api/profiles/${p.id}`); await load(); } catch (e) { err.textContent = e.message; }
-          } }, "Delete") : ""));
-        tr.addEventListener("click", () => { editing = p.id; nameIn.value = p.name; kindSel.value = p.params.kind; buildForm(p.params.kind, p.params); });
+      rows = (await get("/api/profiles?limit=1000")).items;
+      tbody.replaceChildren(...(rows.length ? rows.map((p) => {
+        const tr = h("tr.selectable", { dataset: { id: p.id } }, h("td.num", String(p.id)), h("td", p.name), h("td", p.kind),
+          h("td", describeProfile(p.profile)), h("td.num", String(p.ticks)), h("td.num", fmtDuration(p.duration_s)), h("td.num", fmt(p.peak_force)));
+        tr.addEventListener("click", () => edit(p, p.profile, p.name));
         return tr;
-      }));
+      }) : [h("tr", h("td.muted", { colSpan: 7 }, "No stored profiles yet: load a preset or pick a kind and save one."))]));
     } catch (e) { err.textContent = e.message; }
   }
-  buildForm(kindSel.value);
   await load();
-  return () => stack.destroy();
+  edit(null, null, "");
+  return () => { clearTimeout(timer); stack.destroy(); };
 }

@@ -1,11 +1,15 @@
-// Runs: a filtered, paged table; one run's traces (zoom, shared cursor, markers), spec, metrics,
-// CSV and 3D replay; overlay and compare of several runs.
-import { get, post, api } from "../api.js";
-import { h, fmt, fmtTime } from "../dom.js";
-import { StackedPlots } from "../plots.js";
+// Runs: a filtered, paged table; one run's traces (zoom, one cursor for the stacked plots, state and
+// fault markers), its spec and metrics, CSV and 3D replay; two or more runs overlaid and compared.
+import { get, post, qs, download, vizUrl } from "../api.js";
+import { h, fmt, fmtTime, fmtDuration, field, tag, options } from "../dom.js";
+import { StackedPlots, runStyle } from "../plots.js";
+import { describeFault } from "../app.js";
 
 const PAGE = 20;
-const STATUSES = ["", "running", "COMPLETE", "ABORTED", "FAULTED", "interrupted"];
+const STATUSES = ["created", "running", "complete", "aborted", "faulted", "interrupted"];
+const TRACE_POINTS = 25000; // every sample of a 10-minute pass (21,429); longer runs are min/max decimated
+const selected = new Set(); // runs picked for comparison (kept while moving between pages)
+const filters = { status: "", law: "", profile_id: "", since: "", until: "", offset: 0 };
 
 export async function mount(root, ctx, args) {
   if (args[0] === "compare") return compare(root, (args[1] || "").split(",").filter(Boolean).map(Number));
@@ -13,10 +17,13 @@ export async function mount(root, ctx, args) {
   return list(root, ctx);
 }
 
-async function list(root, ctx) {
+const rms = (r) => (r.metrics && typeof r.metrics.rms_error === "number" ? r.metrics.rms_error : null);
+
+async function list(root) {
   const f = {
-    status: h("select#f-status", ...STATUSES.map((s) => h("option", { value: s }, s || "any"))),
-    law: h("input#f-law", { placeholder: "e.g. nonlinear" }),
+    status: h("select#f-status", h("option", { value: "" }, "any"), ...STATUSES.map((s) => h("option", { value: s }, s))),
+    law: h("select#f-law", h("option", { value: "" }, "any")),
+    profile_id: h("select#f-profile", h("option", { value: "" }, "any")),
     since: h("input#f-since", { type: "date" }),
     until: h("input#f-until", { type: "date" }),
   };
@@ -25,137 +32,195 @@ async function list(root, ctx) {
   const pageInfo = h("span.muted#page-info");
   const prev = h("button#prev", { type: "button" }, "‹ Newer");
   const next = h("button#next", { type: "button" }, "Older ›");
-  const compareBtn = h("button#compare", { type: "button", disabled: true }, "Compare selected");
-  const selected = new Set();
-  let offset = 0, total = 0;
-  root.append(h("div.panel", h("h2", "Runs"),
+  const compareBtn = h("button.primary#compare", { type: "button" }, "Compare selected");
+  const clearSel = h("button.quiet#clear-selection", { type: "button" }, "Clear selection");
+  root.append(h("div.panel", h("div.panel-head", h("h2", "Runs"), h("div.inline", clearSel, compareBtn)),
     h("div.toolbar",
-      h("div", h("label", { for: "f-status" }, "Status"), f.status),
-      h("div", h("label", { for: "f-law" }, "Law"), f.law),
-      h("div", h("label", { for: "f-since" }, "From"), f.since),
-      h("div", h("label", { for: "f-until" }, "To"), f.until),
-      compareBtn),
+      field("Status", f.status), field("Law", f.law), field("Profile", f.profile_id), field("From", f.since), field("To (inclusive)", f.until)),
     err,
-    h("table#runs-table", h("thead", h("tr", h("th", ""), h("th", "#"), h("th", "started"), h("th", "status"),
-      h("th", "profile"), h("th", "law"), h("th.num", "ticks"), h("th.num", "RMS error (N)"), h("th", "fault"))), tbody),
+    h("table#runs-table", h("thead", h("tr", h("th", ""), h("th.num", "#"), h("th", "created"), h("th", "status"), h("th", "profile"),
+      h("th", "law"), h("th.num", "samples"), h("th.num", "duration"), h("th.num", "RMS error (N)"), h("th.num", "max |error| (N)"), h("th", "fault"))), tbody),
     h("div.pager", prev, next, pageInfo)));
 
+  const profiles = new Map();
+  try {
+    const [laws, ps] = await Promise.all([get("/api/laws"), get("/api/profiles?limit=1000")]);
+    options(f.law, laws, { value: (l) => l.kind, label: (l) => l.kind, empty: "any" });
+    options(f.profile_id, ps.items, { label: (p) => `${p.name} (#${p.id})`, empty: "any" });
+    for (const p of ps.items) profiles.set(p.id, p.name);
+  } catch (e) { err.textContent = e.message; }
+  for (const [k, el] of Object.entries(f)) { el.value = filters[k]; el.addEventListener("change", () => { filters[k] = el.value; filters.offset = 0; load(); }); }
+
+  const updateSel = () => { compareBtn.disabled = selected.size < 2; compareBtn.textContent = `Compare selected (${selected.size})`; clearSel.disabled = !selected.size; };
+  compareBtn.addEventListener("click", () => { location.hash = `#/runs/compare/${[...selected].sort((a, b) => a - b).join(",")}`; });
+  clearSel.addEventListener("click", () => { selected.clear(); updateSel(); for (const b of tbody.querySelectorAll("input[type=checkbox]")) b.checked = false; });
+  prev.addEventListener("click", () => { filters.offset = Math.max(0, filters.offset - PAGE); load(); });
+  next.addEventListener("click", () => { filters.offset += PAGE; load(); });
+  updateSel();
+
+  const day = (d, end) => { if (!d) return undefined; const x = new Date(`${d}T00:00:00`); if (end) x.setDate(x.getDate() + 1); return x.toISOString(); };
   async function load() {
     err.textContent = "";
-    const q = new URLSearchParams({ limit: PAGE, offset });
-    if (f.status.value) q.set("status", f.status.value);
-    if (f.law.value.trim()) q.set("law", f.law.value.trim());
-    if (f.since.value) q.set("since", f.since.value);
-    if (f.until.value) q.set("until", f.until.value + "T23:59:59");
+    const q = qs({ limit: PAGE, offset: filters.offset, status: filters.status, law: filters.law, profile_id: filters.profile_id,
+      since: day(filters.since, false), until: day(filters.until, true) });
     try {
       const page = await get(`/api/runs?${q}`);
-      total = page.total;
-      tbody.replaceChildren(...page.items.map((r) => {
-        const box = h("input", { type: "checkbox", "aria-label": `select run ${r.id}` });
+      tbody.replaceChildren(...(page.items.length ? page.items.map((r) => {
+        const box = h("input", { type: "checkbox", "aria-label": `select run ${r.id} for comparison` });
         box.checked = selected.has(r.id);
-        box.addEventListener("click", (e) => { e.stopPropagation(); box.checked ? selected.add(r.id) : selected.delete(r.id); compareBtn.disabled = selected.size < 2; });
+        box.addEventListener("click", (e) => { e.stopPropagation(); box.checked ? selected.add(r.id) : selected.delete(r.id); updateSel(); });
+        const dur = r.started_at && r.ended_at ? (new Date(r.ended_at) - new Date(r.started_at)) / 1000 : null;
         const tr = h("tr.selectable", { dataset: { id: r.id } },
-          h("td", box), h("td", String(r.id)), h("td", fmtTime(r.started_at || r.created_at)),
-          h("td", h("span.tag." + r.status, r.status)), h("td", r.profile_name || "—"), h("td", r.law || "—"),
-          h("td.num", r.samples ?? "—"), h("td.num", fmt(r.metrics?.rms_error)), h("td", r.fault?.cause || ""));
+          h("td", { onclick: (e) => e.stopPropagation() }, box), h("td.num", String(r.id)), h("td", fmtTime(r.created_at)), h("td", tag(r.status)),
+          h("td", r.profile_id ? profiles.get(r.profile_id) || `#${r.profile_id}` : "inline"), h("td", r.law),
+          h("td.num", String(r.samples)), h("td.num", fmtDuration(dur)), h("td.num", fmt(rms(r))),
+          h("td.num", fmt(r.metrics?.max_error)), h("td.fault-cell", r.fault ? (r.fault.cause || "") : ""));
         tr.addEventListener("click", () => { location.hash = `#/runs/${r.id}`; });
         return tr;
-      }));
-      pageInfo.textContent = total ? `${offset + 1}–${Math.min(offset + PAGE, total)} of ${total}` : "no runs";
-      prev.disabled = offset === 0;
-      next.disabled = offset + PAGE >= total;
+      }) : [h("tr", h("td.muted", { colSpan: 11 }, "No runs match."))]));
+      const to = Math.min(page.total, filters.offset + page.items.length);
+      pageInfo.textContent = page.total ? `${filters.offset + 1}–${to} of ${page.total}` : "0 runs";
+      prev.disabled = filters.offset === 0;
+      next.disabled = to >= page.total;
     } catch (e) { err.textContent = e.message; }
   }
-  for (const el of Object.values(f)) el.addEventListener("change", () => { offset = 0; load(); });
-  prev.addEventListener("click", () => { offset = Math.max(0, offset - PAGE); load(); });
-  next.addEventListener("click", () => { offset += PAGE; load(); });
-  compareBtn.addEventListener("click", () => { location.hash = `#/runs/compare/${[...selected].join(",")}`; });
   await load();
-  const off = ctx.on((ev) => { if (ev.type === "result" || (ev.type === "state" && ["COMPLETE", "ABORTED", "FAULTED"].includes(ev.state))) load(); });
-  return off;
+  return () => {};
 }
 
-async function downloadCsv(id) {
-  const res = await api("GET", `/api/runs/${id}/trace.csv`, undefined, { raw: true });
-  const blob = await res.blob();
-  const a = h("a", { href: URL.createObjectURL(blob), download: `run-${id}.csv` });
-  document.body.append(a); a.click(); a.remove();
+// Flatten nested metrics ({lateness: {p99_ms}}) into "lateness p99 ms" rows.
+function flatten(obj, prefix = "") {
+  const out = [];
+  for (const [k, v] of Object.entries(obj || {})) {
+    const name = (prefix ? `${prefix} · ` : "") + k.replace(/_/g, " ");
+    if (v && typeof v === "object" && !Array.isArray(v)) out.push(...flatten(v, name));
+    else out.push([name, v]);
+  }
+  return out;
 }
 
 async function runPage(root, ctx, id) {
   const err = h("div.error-box");
-  root.append(h("p", h("a", { href: "#/runs" }, "‹ all runs")), err);
+  root.append(h("p.crumbs", h("a", { href: "#/runs" }, "‹ all runs")), err);
+  const t0 = performance.now();
   let run, trace;
   try {
-    [run, trace] = await Promise.all([get(`/api/runs/${id}`), get(`/api/runs/${id}/trace?points=4000`)]);
+    [run, trace] = await Promise.all([get(`/api/runs/${id}`),
+      get(`/api/runs/${id}/trace?${qs({ max_points: TRACE_POINTS, channels: ["k", "t", "r", "y", "psi", "u", "d", "force"] })}`)]);
   } catch (e) { err.textContent = e.message; return () => {}; }
-  const cols = trace.columns;
-  const t = cols.t;
-  const e = cols.y.map((y, i) => (y == null || cols.r[i] == null ? null : y - cols.r[i]));
+  const c = trace.channels;
+  const t = c.t;
+  const e = c.y.map((y, i) => (y == null || c.r[i] == null ? null : y - c.r[i]));
   const plotsEl = h("div#run-plots");
-  const slider = h("input#replay", { type: "range", min: 0, max: Math.max(0, t.length - 1), value: 0, style: "width:100%" });
-  const sliderLabel = h("span.muted#replay-label", "");
+  const slider = h("input#replay", { type: "range", min: 0, max: Math.max(0, t.length - 1), value: 0, step: 1 });
+  const sliderLabel = h("span.mono#replay-label", "t = —");
   const m = run.metrics || {};
-  const metricRows = Object.entries(m).map(([k, v]) => h("tr", h("th", k), h("td.num", fmt(v, 4))));
+  const spec = run.spec || {};
+  const head = (k, v, id2) => h("div.readout", h("div.k", k), h("div.vline", h(`span.v${id2 ? "#" + id2 : ""}`, v)));
+  const dur = run.started_at && run.ended_at ? (new Date(run.ended_at) - new Date(run.started_at)) / 1000 : null;
+  const zoomIn = h("button#zoom-in", { type: "button" }, "Zoom in");
+  const zoomReset = h("button#zoom-reset", { type: "button" }, "Reset zoom");
+  const csv = h("button#csv", { type: "button" }, "Download CSV");
+  const compareLink = h("a#compare-last", { href: "#/runs" }, "compare with other runs");
   root.append(
-    h("div.panel", h("h2", `Run #${run.id}`),
+    h("div.panel", h("div.panel-head", h("h2", `Run #${run.id}${run.name ? " — " + run.name : ""}`), h("div.inline", tag(run.status))),
       h("div.readouts",
-        h("div.readout", h("div.k", "status"), h("div.v", h("span.tag." + run.status, run.status))),
-        h("div.readout", h("div.k", "law"), h("div.v", run.law || run.spec?.law?.kind || "—")),
-        h("div.readout", h("div.k", "started"), h("div.v", { style: "font-size:13px" }, fmtTime(run.started_at || run.created_at))),
-        h("div.readout", h("div.k", "samples"), h("div.v", String(trace.total_samples ?? t.length)))),
-      run.fault ? h("div.error-box", `Fault at tick ${run.fault.tick}: ${run.fault.cause} ${JSON.stringify(run.fault.values || {})}`) : "",
-      h("div.toolbar", h("button#csv", { type: "button", onclick: () => downloadCsv(id).catch((x) => { err.textContent = x.message; }) }, "Download CSV"),
-        h("button#zoom-reset", { type: "button", onclick: () => stack.zoom(t[0], t[t.length - 1]) }, "Reset zoom"),
-        trace.decimated ? h("span.muted", ` min/max decimated to ${t.length} points of ${trace.total_samples}`) : "")),
+        head("law", run.law), head("profile", spec.profile ? spec.profile.kind : "—"),
+        head("ticks", `${run.samples} / ${run.ticks}`, "run-samples"), head("created", fmtTime(run.created_at)), head("ran for", fmtDuration(dur)),
+        head("RMS error", m.rms_error != null ? `${fmt(m.rms_error)} N` : "—", "run-rms"), head("max |error|", m.max_error != null ? `${fmt(m.max_error)} N` : "—")),
+      run.fault ? h(`div.alarm-box${run.status === "aborted" || run.status === "interrupted" ? ".warn" : ""}#run-fault`, h("strong", `${run.status}: `), describeFault(run.fault)) : "",
+      h("div.toolbar.actions", csv, zoomIn, zoomReset, h("span.muted.small", trace.bucket > 1
+        ? `Shown: min/max of every ${trace.bucket} samples (${t.length} points of ${trace.samples}); spikes survive. Drag across a plot to zoom.`
+        : `All ${trace.samples} samples. Drag across a plot to zoom; double-click to reset.`), compareLink)),
     h("div.row",
-      h("div.col", h("div.panel", h("h2", "Traces (drag to zoom; one cursor for all)"), plotsEl,
-        h("label", { for: "replay" }, "Replay: time slider (moves the cursor and the 3D view) "), slider, sliderLabel)),
-      h("div.col", { style: "max-width:520px" },
-        h("div.panel", h("h2", "3D replay"), h("iframe.viz#viz-run", { src: "/viz/", title: "3D replay" })),
-        h("div.panel", h("h2", "Metrics"), h("table#metrics", h("tbody", ...metricRows))),
-        h("div.panel", h("h2", "Spec"), h("pre.spec#spec", JSON.stringify(run.spec, null, 2))))),
+      h("div.col.grow", h("div.panel", h("h2", "Traces"), plotsEl,
+        h("div.replay", h("label", { for: "replay" }, "Replay"), slider, sliderLabel),
+        h("p.muted.small", "The slider moves the cursor of every plot and poses the 3D view at that sample."))),
+      h("div.col.side",
+        h("div.panel", h("h2", "3D replay"), h("iframe.viz#viz-run", { src: vizUrl(), title: "3D replay of the run" })),
+        h("div.panel", h("h2", "Metrics"), h("table.kv#metrics", h("tbody", ...flatten(m).map(([k, v]) => h("tr", h("th", k), h("td.num", typeof v === "number" ? fmt(v) : String(v))))))),
+        h("div.panel", h("h2", "Spec (what ran)"),
+          h("table.kv#spec-summary", h("tbody", ...[
+            ["law", JSON.stringify(spec.law)], ["profile", JSON.stringify(spec.profile)], ["model", JSON.stringify(spec.model)],
+            ["delay", `${spec.delay} ticks`], ["force cap", `${spec.force_cap} N`], ["contour speed", `${spec.contour_speed} mm/s`],
+            ["disturbance", JSON.stringify(spec.disturbance)],
+          ].map(([k, v]) => h("tr", h("th", k), h("td.mono.small", v))))),
+          h("details", h("summary", "full spec and limits (JSON)"), h("pre.spec#spec", JSON.stringify({ spec, limits: run.limits }, null, 2)))))),
   );
   const stack = new StackedPlots(plotsEl, [
-    { title: "force", unit: "N", series: ["r", "y", "psi"] },
-    { title: "error y - r", unit: "N", series: ["e"] },
-    { title: "correction and disturbance", unit: "mm", series: ["u", "d"] },
+    { title: "Force", unit: "N", series: ["r", "y", "psi"], height: 210 },
+    { title: "Error y − r", unit: "N", series: ["e"] },
+    { title: "Correction and disturbance", unit: "mm", series: ["u", "d"] },
   ], {
-    onCursor: (idx) => { if (document.activeElement !== slider) slider.value = idx; },
+    onCursor: (idx, x) => {
+      if (document.activeElement !== slider && !stack._quiet) { slider.value = idx; sliderLabel.textContent = `t = ${x.toFixed(3)} s`; }
+    },
   });
-  stack.setData({ ...cols, e });
+  stack.setData({ t, r: c.r, y: c.y, psi: c.psi, e, u: c.u, d: c.d });
   stack.setMarkers((trace.markers || []).map((mk) => ({ x: mk.t, label: mk.label, alarm: !!mk.alarm })));
-  window.grindforceRun = { stack, trace };
-  let pending = null;
+  window.grindforceRun = { stack, trace, run, openedMs: performance.now() - t0 };
+  root.dataset.openedMs = String(window.grindforceRun.openedMs);
+
+  zoomReset.addEventListener("click", () => stack.resetZoom());
+  zoomIn.addEventListener("click", () => { const [a, b] = stack.xRange(); const w = (b - a) / 4; const mid = (a + b) / 2; stack.zoom(mid - w, mid + w); });
+  csv.addEventListener("click", () => download(`/api/runs/${id}/trace.csv`, `run-${id}.csv`).catch((x) => { err.textContent = x.message; }));
+  compareLink.addEventListener("click", () => { selected.add(run.id); });
+
+  let pending = null, inFlight = false, wanted = null;
+  async function replay() {
+    if (inFlight) return;
+    inFlight = true;
+    try {
+      while (wanted !== null) { const tt = wanted; wanted = null; await post("/api/viz/replay", { run_id: id, t: tt }); }
+    } catch (x) { /* the 3D view may be off; the plots still move */ } finally { inFlight = false; }
+  }
   slider.addEventListener("input", () => {
     const i = Number(slider.value);
     stack.setCursorTime(t[i]);
-    sliderLabel.textContent = ` t = ${fmt(t[i], 4)} s`;
+    sliderLabel.textContent = `t = ${t[i].toFixed(3)} s`;
+    wanted = t[i];
     clearTimeout(pending);
-    pending = setTimeout(() => post("/api/viz/replay", { run_id: id, t: t[i] }).catch(() => {}), 30);
+    pending = setTimeout(replay, 16);
   });
-  return () => { stack.destroy(); delete window.grindforceRun; };
+  return () => { clearTimeout(pending); stack.destroy(); delete window.grindforceRun; };
 }
 
 async function compare(root, ids) {
   const err = h("div.error-box");
-  root.append(h("p", h("a", { href: "#/runs" }, "‹ all runs")), err);
+  root.append(h("p.crumbs", h("a", { href: "#/runs" }, "‹ all runs")), err);
+  if (ids.length < 2) { err.textContent = "Pick two or more runs in the table to compare them."; return () => {}; }
   let data;
-  try { data = await get(`/api/runs/compare?ids=${ids.join(",")}&points=3000`); } catch (e) { err.textContent = e.message; return () => {}; }
+  try { data = await get(`/api/runs/compare?${qs({ ids, channels: ["r", "y", "u"], max_points: 3000 })}`); }
+  catch (e) { err.textContent = e.message; return () => {}; }
   const runs = data.runs;
-  const keys = Array.from(new Set(runs.flatMap((r) => Object.keys(r.metrics || {}))));
+  const label = (r) => `#${r.run.id} ${r.run.law}`;
+  const keys = ["rms_error", "max_error", "steady_state_error"];
+  const extra = Array.from(new Set(runs.flatMap((r) => Object.keys(r.run.metrics || {}).filter((k) => !keys.includes(k) && typeof r.run.metrics[k] === "number"))));
+  const best = (k) => { const v = runs.map((r) => Math.abs(r.run.metrics?.[k] ?? Infinity)); return v.indexOf(Math.min(...v)); };
   const table = h("table#compare-table",
-    h("thead", h("tr", h("th", "metric"), ...runs.map((r) => h("th.num", `#${r.id} ${r.law || ""}`)))),
-    h("tbody", ...keys.map((k) => h("tr", h("th", k), ...runs.map((r) => h("td.num", fmt(r.metrics?.[k], 4)))))));
+    h("thead", h("tr", h("th", ""), ...runs.map((r, i) => h("th.num", h("span.swatch", { style: { borderColor: runStyle(i).stroke, borderStyle: runStyle(i).dash.length ? "dashed" : "solid" } }), h("a", { href: `#/runs/${r.run.id}` }, label(r)))))),
+    h("tbody",
+      h("tr", h("th", "status"), ...runs.map((r) => h("td.num", tag(r.run.status)))),
+      h("tr", h("th", "samples"), ...runs.map((r) => h("td.num", String(r.run.samples)))),
+      ...[...keys, ...extra].map((k) => { const b = keys.includes(k) ? best(k) : -1; return h("tr", h("th", `${k.replace(/_/g, " ")}${keys.includes(k) ? " (N)" : ""}`),
+        ...runs.map((r, i) => h(`td.num${i === b ? ".best" : ""}`, fmt(r.run.metrics?.[k])))); })));
   const plotsEl = h("div#compare-plots");
-  root.append(h("div.panel", h("h2", `Compare ${runs.map((r) => "#" + r.id).join(", ")}`), plotsEl), h("div.panel", h("h2", "Metrics side by side"), table));
-  const series = runs.map((r) => `y #${r.id}`);
+  root.append(h("div.panel", h("h2", `Compare ${runs.map((r) => "#" + r.run.id).join(", ")} — aligned on the tick`), plotsEl),
+    h("div.panel", h("h2", "Metrics side by side"), h("p.muted.small", "The smallest error of each row is underlined."), table));
+  const s = (prefix, unit) => runs.map((r, i) => ({ key: `${prefix}${r.run.id}`, label: `${label(r)} (${unit})`, ...runStyle(i) }));
   const stack = new StackedPlots(plotsEl, [
-    { title: "measured force, aligned on time", unit: "N", series: ["r", ...series] },
-    { title: "error y - r", unit: "N", series: runs.map((r) => `e #${r.id}`) },
+    { title: "Measured force (r of the first run dashed gray)", unit: "N", series: [{ key: "r", label: `r ${label(runs[0])} (N)`, stroke: "#8a8a8a", dash: [7, 4], width: 1.2 }, ...s("y", "N")], height: 220 },
+    { title: "Error y − r", unit: "N", series: s("e", "N") },
+    { title: "Correction u", unit: "mm", series: s("u", "mm") },
   ]);
-  const cols = { t: data.t, r: runs[0].r };
-  runs.forEach((r) => { cols[`y #${r.id}`] = r.y; cols[`e #${r.id}`] = r.y.map((y, i) => (y == null || r.r[i] == null ? null : y - r.r[i])); });
+  const cols = { t: data.t, r: runs[0].channels.r };
+  runs.forEach((r) => {
+    const ch = r.channels;
+    cols[`y${r.run.id}`] = ch.y;
+    cols[`u${r.run.id}`] = ch.u;
+    cols[`e${r.run.id}`] = ch.y.map((y, i) => (y == null || ch.r[i] == null ? null : y - ch.r[i]));
+  });
   stack.setData(cols);
-  return () => stack.destroy();
+  window.grindforceCompare = { stack, data };
+  return () => { stack.destroy(); delete window.grindforceCompare; };
 }

@@ -1,99 +1,133 @@
-// System identification: run an experiment on the cell, see magnitude, phase and coherence
-// (thesis figures 10-14) or the compliance with its fitted model (figures 18-19); save the fit.
-import { get, post } from "../api.js";
-import { h, fmt, fmtTime } from "../dom.js";
+// System identification: run an experiment on the cell; magnitude, phase and coherence with the sine
+// tests as crosses (thesis figures 10-14) or the measured compliance with the fitted model in bold
+// (figures 18-19); save the fit as a compliance model.
+import { get, post, ApiError } from "../api.js";
+import { h, fmt, fmtTime, field } from "../dom.js";
 import { xyPlot } from "../plots.js";
 
+const LINE = { stroke: "#111111", dash: [], width: 1.4 };
+const CROSS = { stroke: "#35689e", marker: "cross" };
+
 export async function mount(root, ctx) {
-  const err = h("div.error-box");
+  const canRun = ctx.can("engineer");
+  const err = h("div.error-box#sx-error");
   const notice = h("div.notice#sysid-notice");
-  const kind = h("select#sx-kind", h("option", { value: "frf" }, "frequency response (random input, table 2 sines)"),
-    h("option", { value: "compliance" }, "compliance (eq. 24 input)"));
-  const level = h("select#sx-level", h("option", { value: "low" }, "low amplitude (gain 50)"), h("option", { value: "high" }, "high amplitude (gain 100)"));
+  const kind = h("select#sx-kind", h("option", { value: "frf" }, "frequency response: random input and table 2 sines"),
+    h("option", { value: "compliance" }, "compliance: slow sinusoid into the work (eq. 24)"));
+  const level = h("select#sx-level", h("option", { value: "low" }, "low (gain 50)"), h("option", { value: "high" }, "high (gain 100)"));
   const contact = h("input#sx-contact", { type: "checkbox" });
   const runBtn = h("button.primary#sx-run", { type: "button" }, "Run experiment");
   const plots = h("div#sx-plots");
+  const title = h("h2#sx-title", "Results");
   const summary = h("div#sx-summary");
   const saveName = h("input#sx-save-name", { placeholder: "name for the fitted model" });
+  const saveErr = h("div.field-error#sx-save-err");
   const saveBtn = h("button#sx-save", { type: "button", disabled: true }, "Save fit as compliance model");
+  const savePanel = h("div.toolbar.hidden#sx-save-row", h("div.field.wide", h("label", { for: "sx-save-name" }, "Model name"), saveName, saveErr), h("div.actions", saveBtn));
   const history = h("tbody");
-  const canRun = ctx.can("engineer");
+  const frfOnly = [h("div.field", h("label", { for: "sx-level" }, "Random input level"), level),
+    h("div.field.check", h("label", { for: "sx-contact" }, "In contact (force output)"), contact)];
   root.append(h("div.row",
-    h("div.col", h("div.panel", h("h2", "Experiment"),
-      h("div.toolbar", h("div", h("label", { for: "sx-kind" }, "Experiment"), kind),
-        h("div", h("label", { for: "sx-level" }, "Random input"), level),
-        h("div", h("label", { for: "sx-contact" }, "In contact (force output)"), contact),
-        canRun ? runBtn : h("span.muted", "Engineers run experiments.")),
-      err, notice, summary,
-      h("div.toolbar", h("div", h("label", { for: "sx-save-name" }, "Model name"), saveName), canRun ? saveBtn : "")),
-      h("div.panel", h("h2", "Results"), plots)),
-    h("div.col", { style: "max-width:520px" }, h("div.panel", h("h2", "Past experiments"),
-      h("table#sx-history", h("thead", h("tr", h("th", "#"), h("th", "when"), h("th", "kind"), h("th", "result"))), history)))));
+    h("div.col.grow",
+      h("div.panel", h("h2", "Experiment"),
+        canRun ? h("div.toolbar", field("Experiment", kind), ...frfOnly, h("div.actions", runBtn))
+          : h("p.muted", "Engineers run experiments on the cell; you can review past ones."),
+        h("p.muted.small", "Runs open loop on the cell while no pass is running (the simulator answers in a fraction of a second)."),
+        err, notice),
+      h("div.panel#sx-results", title, summary, savePanel, plots)),
+    h("div.col.side", h("div.panel", h("h2", "Past experiments"),
+      h("table#sx-history", h("thead", h("tr", h("th.num", "#"), h("th", "when"), h("th", "kind"), h("th", "result"))), history)))));
+  kind.addEventListener("change", () => { for (const el of frfOnly) el.classList.toggle("hidden", kind.value !== "frf"); });
 
   let current = null;
+  let made = [];
   function show(exp) {
     current = exp;
-    plots.replaceChildren();
-    summary.replaceChildren();
+    for (const p of made) p.destroy();
+    made = [];
+    plots.replaceChildren(); summary.replaceChildren(); saveErr.textContent = "";
+    for (const tr of history.children) tr.classList.toggle("current", tr.dataset.id === String(exp.id));
     const r = exp.result || {};
-    if (exp.kind === "frf" || r.frf) {
+    title.textContent = `Experiment #${exp.id}: ${exp.kind === "frf" ? "frequency response" : "compliance"} (${fmtTime(exp.created_at)})`;
+    const ro = (k, v, id) => h("div.readout", h("div.k", k), h("div.vline", h(`span.v${id ? "#" + id : ""}`, v)));
+    if (!r || exp.status !== "complete") {
+      summary.append(h("div.alarm-box", `The experiment did not finish: ${exp.fault ? exp.fault.detail || exp.fault.cause : exp.status}`));
+      savePanel.classList.add("hidden");
+      return;
+    }
+    if (r.kind === "frf") {
       const f = r.frf;
       const sine = r.sine || { freq: [], magnitude: [], phase_display_deg: [] };
-      xyPlot(plots, { title: "magnitude", xlabel: "frequency (Hz)", ylabel: "|H|", logx: true,
-        series: [{ label: "random input", x: f.freq, y: f.magnitude }, { label: "sine tests", x: sine.freq, y: sine.magnitude, points: true }] });
-      xyPlot(plots, { title: "phase (reset to 0 after -360°)", xlabel: "frequency (Hz)", ylabel: "deg", logx: true,
-        series: [{ label: "random input", x: f.freq, y: f.phase_display_deg }, { label: "sine tests", x: sine.freq, y: sine.phase_display_deg, points: true }] });
-      xyPlot(plots, { title: "coherence", xlabel: "frequency (Hz)", ylabel: "C", logx: true,
-        series: [{ label: "coherence", x: f.freq, y: f.coherence }] });
       const d = r.delay || {};
       summary.append(h("div.readouts",
-        h("div.readout", h("div.k", "delay"), h("div.v#sx-delay", `${fmt(d.tau_s, 4)} s`)),
-        h("div.readout", h("div.k", "whole ticks"), h("div.v", String(d.ticks ?? "—"))),
-        h("div.readout", h("div.k", "fit residual (deg)"), h("div.v", fmt(d.residual_deg, 3))),
-        h("div.readout", h("div.k", "valid band"), h("div.v", { style: "font-size:13px" }, r.band ? `${fmt(r.band[0], 2)}–${fmt(r.band[1], 2)} Hz` : "—"))));
-      saveBtn.disabled = true;
+        ro("delay", d.tau_s != null ? `${fmt(d.tau_s)} s` : "—", "sx-delay"), ro("whole ticks", String(d.ticks ?? "—")),
+        ro("phase fit residual", d.residual_deg != null ? `${fmt(d.residual_deg, 3)}°` : "—"),
+        ro("coherent band", r.band ? `${fmt(r.band[0], 3)} – ${fmt(r.band[1], 3)} Hz` : "—"),
+        ro("output", r.output)));
+      const out = r.output === "force" ? "N/mm" : "mm/mm";
+      made.push(xyPlot(plots, { title: "Magnitude", xlabel: "frequency (Hz)", ylabel: `|H| (${out})`, height: 210,
+        series: [{ label: "random input", x: f.freq, y: f.magnitude, ...LINE }, { label: "sine tests (table 2)", x: sine.freq, y: sine.magnitude, ...CROSS }] }));
+      made.push(xyPlot(plots, { title: "Phase (display resets to 0° below −360°)", xlabel: "frequency (Hz)", ylabel: "phase (deg)", height: 210,
+        series: [{ label: "random input", x: f.freq, y: f.phase_display_deg, gapAbove: 180, ...LINE }, { label: "sine tests (table 2)", x: sine.freq, y: sine.phase_display_deg, ...CROSS }] }));
+      made.push(xyPlot(plots, { title: "Coherence", xlabel: "frequency (Hz)", ylabel: "γ²", height: 170, yRange: [0, 1.05],
+        series: [{ label: "coherence", x: f.freq, y: f.coherence, ...LINE }] }));
+      for (const n of r.notes || []) summary.append(h("p.muted.small", n));
+      savePanel.classList.add("hidden");
     } else {
-      const c = r.compliance || r;
-      const series = [];
-      for (const [name, br] of Object.entries(c.branches || {})) series.push({ label: name, x: br.displacement, y: br.force, points: true });
-      if (c.model_curve) series.push({ label: "fitted model", x: c.model_curve.displacement, y: c.model_curve.force, bold: true });
-      xyPlot(plots, { title: "measured compliance (force against displacement)", xlabel: "displacement (mm)", ylabel: "force (N)", series, height: 320 });
-      const fit = c.fit || {};
+      const fit = r.fit || {};
       summary.append(h("div.readouts",
-        h("div.readout", h("div.k", "a (1/mm)"), h("div.v#sx-a", fmt(fit.a, 4))),
-        h("div.readout", h("div.k", "b (N/mm)"), h("div.v#sx-b", fmt(fit.b, 4))),
-        h("div.readout", h("div.k", "95 % CI a"), h("div.v", { style: "font-size:13px" }, fit.a_ci ? `${fmt(fit.a_ci[0], 4)}…${fmt(fit.a_ci[1], 4)}` : "—")),
-        h("div.readout", h("div.k", "hysteresis"), h("div.v", fmt(c.hysteresis, 3)))));
-      saveBtn.disabled = !canRun;
+        ro("a (1/mm)", fmt(fit.a), "sx-a"), ro("b (N/mm)", fmt(fit.b), "sx-b"),
+        ro("95 % interval of a", fit.a_ci ? `${fmt(fit.a_ci[0])} … ${fmt(fit.a_ci[1])}` : "—"),
+        ro("95 % interval of b", fit.b_ci ? `${fmt(fit.b_ci[0])} … ${fmt(fit.b_ci[1])}` : "—"),
+        ro("hysteresis", r.hysteresis != null ? fmt(r.hysteresis, 3) : "—"), ro("experiment", r.label || "—")));
+      const br = r.branches || {};
+      const series = [];
+      if (br.increasing) series.push({ label: "measured, pushing in", x: br.increasing.displacement, y: br.increasing.force, marker: "dot", stroke: "#6f6f6f" });
+      if (br.decreasing) series.push({ label: "measured, backing out", x: br.decreasing.displacement, y: br.decreasing.force, marker: "dot", stroke: "#35689e" });
+      if (r.model_curve) series.push({ label: `fitted model a ${fmt(fit.a)} /mm, b ${fmt(fit.b)} N/mm`, x: r.model_curve.displacement, y: r.model_curve.force, bold: true, stroke: "#111", dash: [] });
+      made.push(xyPlot(plots, { title: "Compliance: force against displacement into the work", xlabel: "displacement (mm)", ylabel: "force (N)", series, height: 360 }));
+      savePanel.classList.toggle("hidden", !canRun);
+      saveBtn.disabled = !canRun || !!exp.compliance_model_id;
+      saveName.value = exp.compliance_model_id ? "" : `fit of experiment ${exp.id}`;
+      if (exp.compliance_model_id) notice.textContent = `This fit is saved as compliance model #${exp.compliance_model_id}.`;
     }
   }
   async function loadHistory() {
     try {
       const page = await get("/api/sysid/experiments?limit=50");
-      const items = Array.isArray(page) ? page : page.items;
-      history.replaceChildren(...items.map((x) => {
-        const tr = h("tr.selectable", h("td", String(x.id)), h("td", fmtTime(x.created_at)), h("td", x.kind), h("td", x.summary || ""));
-        tr.addEventListener("click", async () => show(await get(`/api/sysid/experiments/${x.id}`)));
+      history.replaceChildren(...(page.items.length ? page.items.map((x) => {
+        const tr = h("tr.selectable", { dataset: { id: x.id } }, h("td.num", String(x.id)), h("td", fmtTime(x.created_at)), h("td", x.kind), h("td.small", x.summary || x.status));
+        tr.addEventListener("click", async () => { notice.textContent = ""; try { show(await get(`/api/sysid/experiments/${x.id}`)); } catch (e) { err.textContent = e.message; } });
         return tr;
-      }));
+      }) : [h("tr", h("td.muted", { colSpan: 4 }, "No experiments yet."))]));
     } catch (e) { err.textContent = e.message; }
   }
   runBtn.addEventListener("click", async () => {
     err.textContent = ""; notice.textContent = "Running the experiment on the cell…"; runBtn.disabled = true;
     try {
-      const exp = await post("/api/sysid/experiments", { kind: kind.value, level: level.value, contact: contact.checked });
-      notice.textContent = `Experiment #${exp.id} done.`;
-      show(exp);
+      const body = { kind: kind.value };
+      if (kind.value === "frf") Object.assign(body, { level: level.value, contact: contact.checked });
+      const exp = await post("/api/sysid/experiments", body);
+      notice.textContent = `Experiment #${exp.id} done: ${exp.summary}.`;
       await loadHistory();
-    } catch (e) { err.textContent = e.message; notice.textContent = ""; } finally { runBtn.disabled = false; }
+      show(exp);
+    } catch (e) { err.textContent = e instanceof ApiError && e.status === 409 ? `The cell is busy: ${e.message}` : e.message; notice.textContent = ""; }
+    finally { runBtn.disabled = false; }
   });
   saveBtn.addEventListener("click", async () => {
-    err.textContent = "";
+    err.textContent = ""; saveErr.textContent = "";
     try {
-      const m = await post(`/api/sysid/experiments/${current.id}/save-compliance`, { name: saveName.value.trim() || `fit of experiment ${current.id}` });
-      notice.textContent = `Saved compliance model #${m.id} (${m.name}).`;
-    } catch (e) { err.textContent = e.message; }
+      const m = await post(`/api/sysid/experiments/${current.id}/save-compliance`, { name: saveName.value.trim() });
+      notice.textContent = `Saved compliance model #${m.id} “${m.name}” (a ${fmt(m.a)} /mm, b ${fmt(m.b)} N/mm): pick it on the Live view.`;
+      current.compliance_model_id = m.id;
+      saveBtn.disabled = true;
+    } catch (e) {
+      const map = e instanceof ApiError ? e.fieldErrors() : {};
+      saveErr.textContent = (map.name || [e.message]).join("; ");
+    }
   });
   await loadHistory();
-  return () => {};
+  const latest = history.querySelector("tr.selectable");
+  if (latest) { try { show(await get(`/api/sysid/experiments/${latest.dataset.id}`)); } catch (e) { /* shown on click */ } }
+  return () => { for (const p of made) p.destroy(); };
 }
