@@ -108,6 +108,7 @@ function route() {
   routing = routing.then(doRoute, doRoute);
   return routing;
 }
+ctx.route = route; // re-mount the current view
 async function doRoute() {
   if (!ctx.me) return;
   const parts = location.hash.replace(/^#\/?/, "").split("/");
@@ -173,7 +174,11 @@ document.getElementById("abort").addEventListener("click", async () => {
   try { await post("/api/runs/abort"); }
   catch (e) { setCell({ fault: { cause: "abort refused", message: e.message, local: true } }); }
 });
-window.addEventListener("hashchange", () => { if (!location.hash.startsWith("#token=")) route(); });
+window.addEventListener("hashchange", () => {
+  const token = tokenFromUrl(); // a login link opened in a console that is already loaded
+  if (token) login(token).catch((e) => showLogin(e instanceof ApiError && e.status === 401 ? "That token is not valid (unknown, expired or revoked)." : e.message));
+  else route();
+});
 
 // The first-start login link carries the token in the fragment (#token=...), which never reaches a server log.
 function tokenFromUrl() {

@@ -135,7 +135,7 @@ export class StackedPlots {
       this.zoom(Math.max(xs[0], xs[lo] - w / 2), Math.max(xs[0], xs[lo] - w / 2) + w);
     }
     this._quiet = true;
-    p.setCursor({ left: p.valToPos(xs[lo], "x"), top: Math.max(1, p.bbox.height / devicePixelRatio / 2) });
+    p.setCursor({ left: p.valToPos(xs[lo], "x"), top: Math.max(1, p.bbox.height / devicePixelRatio / 2) }, true, true); // fire hooks, publish to the sync
     this._quiet = false;
   }
   resize() {

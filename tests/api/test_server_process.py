@@ -28,11 +28,13 @@ def free_port() -> int:
 
 
 class Server:
-    def __init__(self, tmp: Path, port: int):
+    """``grindforce serve`` as a subprocess on ``port`` with its database in ``tmp`` (``env`` overrides settings)."""
+
+    def __init__(self, tmp: Path, port: int, env: dict[str, str] | None = None):
         self.tmp, self.port = tmp, port
         env = {**os.environ, "GRINDFORCE_DATABASE_URL": f"sqlite:///{tmp / 'gf.db'}",
                "GRINDFORCE_VIZ_ENABLED": "false", "GRINDFORCE_CELL__EXIT_NOTE": str(tmp / "exit.json"),
-               "PYTHONUNBUFFERED": "1"}
+               "PYTHONUNBUFFERED": "1", **(env or {})}
         self.log = open(tmp / f"server-{time.monotonic_ns()}.log", "w+")
         self.proc = subprocess.Popen([sys.executable, "-m", "grindforce.cli", "serve", "--port", str(port)],
                                      stdout=self.log, stderr=subprocess.STDOUT, env=env, cwd=tmp)

@@ -63,7 +63,8 @@ export async function mount(root, ctx) {
     tr.addEventListener("click", () => edit(null, p.profile, p.name, "thesis table 5"));
     return tr;
   }));
-  const stack = new StackedPlots(previewEl, [{ title: "", unit: "N", series: [{ key: "r", label: "r desired (N)", stroke: "#111", width: 1.6 }] }], { height: 230 });
+  const stack = new StackedPlots(previewEl, [{ title: "", unit: "N", series: [{ key: "r", label: "r desired (N)", stroke: "#111", dash: [], width: 1.6 }] }], { height: 230 });
+  window.grindforceProfiles = { stack };
 
   function profile() { return { kind: kindSel.value, ...form.values() }; }
   let timer = null, seq = 0;
@@ -123,8 +124,8 @@ export async function mount(root, ctx) {
 
   async function save(asNew) {
     formErr.textContent = ""; nameErr.textContent = ""; notice.textContent = "";
-    if (form.localErrors()) return;
     const body = { name: nameIn.value.trim(), description: descIn.value, profile: profile() };
+    if (form.localErrors()) return;
     try {
       const saved = editing && !asNew ? await patch(`/api/profiles/${editing.id}`, body) : await post("/api/profiles", body);
       await load();
@@ -155,5 +156,5 @@ export async function mount(root, ctx) {
   }
   await load();
   edit(null, null, "");
-  return () => { clearTimeout(timer); stack.destroy(); };
+  return () => { clearTimeout(timer); stack.destroy(); delete window.grindforceProfiles; };
 }

@@ -1,0 +1,107 @@
+"""The console in headless Chromium (Debian's /usr/bin/chromium, driven by Playwright) against the real
+server: ``grindforce serve`` as a subprocess on a free port, a temp SQLite file, the real loop worker on
+the simulated cell and the viser 3D view behind the /viz proxy.
+
+One server and one browser serve the whole module (starting them is most of the cost); each test gets
+a fresh page. A page that throws an uncaught JavaScript error fails its test. Screenshots of each view
+go to ``test-artifacts/screenshots/`` (gitignored).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import httpx
+import pytest
+
+from tests.api.test_server_process import Server, free_port
+
+REPO = Path(__file__).resolve().parents[2]
+CHROMIUM = Path("/usr/bin/chromium")
+SHOTS = REPO / "test-artifacts" / "screenshots"
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--no-first-run", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]
+
+if not CHROMIUM.exists():
+    pytest.skip("browser tests need Chromium from Debian's packages at /usr/bin/chromium "
+                "(apt-get install chromium chromium-driver)", allow_module_level=True)
+sync_api = pytest.importorskip("playwright.sync_api", reason="browser tests need playwright (pip install playwright)")
+if not (REPO / "frontend" / "node_modules" / "uplot" / "dist" / "uPlot.esm.js").exists():
+    pytest.skip("the console needs uPlot from npm: run `make install` (npm install in frontend/)", allow_module_level=True)
+
+
+class Console:
+    """The running server and an admin client for it."""
+
+    def __init__(self, server: Server):
+        self.server = server
+        self.base = server.base
+        self.token = server.token()
+        self.api = httpx.Client(base_url=self.base, headers={"Authorization": f"Bearer {self.token}"}, timeout=30)
+
+    def user_token(self, name: str, role: str) -> str:
+        user = self.api.post("/api/users", json={"name": name, "role": role})
+        assert user.status_code == 201, user.text
+        tok = self.api.post("/api/tokens", json={"user_id": user.json()["id"], "label": "browser tests"})
+        assert tok.status_code == 201, tok.text
+        return tok.json()["token"]
+
+
+@pytest.fixture(scope="module")
+def console(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("console")
+    server = Server(tmp, free_port(), env={"GRINDFORCE_VIZ_ENABLED": "true"})
+    try:
+        yield Console(server)
+    finally:
+        server.stop()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+@pytest.fixture
+def page(browser):
+    """A fresh page (its own storage) that fails the test on an uncaught JS error or a confirmation dialog."""
+    context = browser.new_context(viewport={"width": 1600, "height": 1000}, accept_downloads=True)
+    pg = context.new_page()
+    errors: list[str] = []
+    pg.on("pageerror", lambda exc: errors.append(f"uncaught: {exc}"))
+    pg.on("dialog", lambda d: (errors.append(f"unexpected dialog: {d.message}"), d.dismiss()))
+    pg.set_default_timeout(20_000)
+    yield pg
+    context.close()
+    assert not errors, errors
+
+
+def shoot(page, name: str) -> Path:
+    """A full-page screenshot in test-artifacts/screenshots/NAME.png (after the plots have drawn)."""
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    page.wait_for_timeout(300)
+    path = SHOTS / f"{name}.png"
+    page.screenshot(path=str(path), full_page=True)
+    return path
+
+
+def open_view(page, console: Console, view: str, token: str | None = None) -> None:
+    """Log in with the first-start link (#token=...) if needed, then open #/VIEW and wait until it is ready."""
+    if not (page.url.startswith(console.base) and page.evaluate("!!(window.grindforce && window.grindforce.me)")):
+        page.goto(f"{console.base}/#token={token or console.token}")
+        page.wait_for_selector("#view[data-ready='1']")
+    # not ready until the route to the new hash has mounted its view
+    page.evaluate("(v) => { document.querySelector('#view').dataset.ready = '';"
+                  " if (location.hash === v) window.grindforce.route(); else location.hash = v; }", f"#/{view}")
+    page.wait_for_function("(v) => document.querySelector('#view').dataset.view === v.split('/')[0] "
+                           "&& document.querySelector('#view').dataset.ready === '1'", arg=view)
+
+
+def wait_state(page, state: str, timeout: float = 30_000) -> None:
+    page.wait_for_selector(f"#state[data-state='{state}']", timeout=timeout)
+
