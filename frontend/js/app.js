@@ -49,7 +49,7 @@ function renderBanner() {
   const show = s.fault && (s.state === "FAULTED" || s.state === "ABORTED" || s.fault.local);
   fault.textContent = show ? `${s.state === "ABORTED" ? "" : "FAULT "}${describeFault(s.fault)}` : "";
   fault.classList.toggle("warn", s.state === "ABORTED");
-  document.getElementById("legal").textContent = s.legal.length ? `legal: ${s.legal.join(", ")}` : "";
+  document.getElementById("legal").textContent = s.legal.length && ctx.can("operator") ? `legal: ${s.legal.join(", ")}` : "";
   const abort = document.getElementById("abort");
   abort.classList.toggle("hidden", !ctx.can("operator"));
   abort.disabled = !s.legal.includes("abort");

@@ -36,16 +36,23 @@ function markersPlugin(getMarkers, labels) {
         ctx.font = `${11 * devicePixelRatio}px "DejaVu Sans", sans-serif`;
         ctx.textAlign = "left";
         ctx.textBaseline = "top";
+        let lastEnd = -Infinity, line = 0;
         for (const m of marks) {
           const x = Math.round(u.valToPos(m.x, "x", true));
           if (x < left || x > left + width) continue;
+          // labels that would overlap the previous one go a line lower; near the right edge, to the left
+          const w = ctx.measureText(m.label.replace("_", " ")).width;
+          line = x < lastEnd ? line + 1 : 0;
+          const right = x + 3 * devicePixelRatio + w > left + width;
+          const tx = right ? x - 3 * devicePixelRatio - w : x + 3 * devicePixelRatio;
+          lastEnd = right ? x : tx + w + 4 * devicePixelRatio;
           ctx.strokeStyle = m.alarm ? ALARM : "#6d6d6d";
           ctx.lineWidth = (m.alarm ? 2 : 1) * devicePixelRatio;
           ctx.setLineDash(m.alarm ? [] : [4 * devicePixelRatio, 3 * devicePixelRatio]);
           ctx.beginPath(); ctx.moveTo(x, top); ctx.lineTo(x, top + height); ctx.stroke();
           if (labels) {
             ctx.fillStyle = m.alarm ? ALARM : "#4a4a4a";
-            ctx.fillText(m.label.replace("_", " "), x + 3 * devicePixelRatio, top + 2 * devicePixelRatio);
+            ctx.fillText(m.label.replace("_", " "), tx, top + (2 + 13 * line) * devicePixelRatio);
           }
         }
         ctx.restore();

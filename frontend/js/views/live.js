@@ -90,9 +90,12 @@ export async function mount(root, ctx) {
     }
   }
   function showNow(r) {
-    ro.y.textContent = fixed(r.y, 2); ro.r.textContent = fixed(r.r, 2);
-    ro.e.textContent = r.r != null && r.y != null ? fixed(r.y - r.r, 3) : "—";
-    ro.u.textContent = fixed(r.u, 3);
+    ro.y.textContent = fixed(r.y, 2);  // the force now, in every state; r, e and u while force control runs
+    if (r.r != null && Number.isFinite(r.r)) {
+      ro.r.textContent = fixed(r.r, 2);
+      ro.e.textContent = r.y != null ? fixed(r.y - r.r, 3) : "—";
+      ro.u.textContent = fixed(r.u, 3);
+    }
     ro.k.textContent = String(r.k);
     ro.rms.textContent = count ? fixed(Math.sqrt(sumSq / count), 3) : "—";
   }

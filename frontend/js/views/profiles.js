@@ -40,14 +40,14 @@ export async function mount(root, ctx) {
   let form = null;
 
   root.append(h("div.row",
-    h("div.col",
+    h("div.col.half",
       h("div.panel", h("h2", "Stored profiles"), err,
         h("table#profiles-table", h("thead", h("tr", h("th.num", "#"), h("th", "name"), h("th", "kind"), h("th", "shape"),
           h("th.num", "ticks"), h("th.num", "duration"), h("th.num", "peak (N)"))), tbody)),
       h("div.panel", h("h2", "Thesis table 5 presets"),
         h("p.muted.small", "Desired force signals of section 6.2 (1024 ticks of 28 ms). Click one to load it into the editor."),
         h("table#presets-table", h("thead", h("tr", h("th", "preset"), h("th", "shape"), h("th.num", "peak (N)"))), presetBody))),
-    h("div.col.grow",
+    h("div.col.half",
       h("div.panel#p-editor", editTitle,
         h("div.toolbar", field("Kind", kindSel), h("div.field.wide", h("label", { for: "p-name" }, "Name *"), nameIn, nameErr),
           field("Description", descIn)),

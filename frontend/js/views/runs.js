@@ -157,7 +157,9 @@ async function runPage(root, ctx, id) {
     },
   });
   stack.setData({ t, r: c.r, y: c.y, psi: c.psi, e, u: c.u, d: c.d });
-  stack.setMarkers((trace.markers || []).map((mk) => ({ x: mk.t, label: mk.label, alarm: !!mk.alarm })));
+  // an operator's abort is not a trip: a gray marker; safety trips stay red
+  stack.setMarkers((trace.markers || []).map((mk) => (mk.label === "trip: abort"
+    ? { x: mk.t, label: "abort", alarm: false } : { x: mk.t, label: mk.label, alarm: !!mk.alarm })));
   window.grindforceRun = { stack, trace, run, openedMs: performance.now() - t0 };
   root.dataset.openedMs = String(window.grindforceRun.openedMs);
 
