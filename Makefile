@@ -46,6 +46,8 @@ test: install system-deps
 bench: install
 	$(PY) bench/core_speed.py
 	$(PY) bench/trace_store.py
+	@if [ -x /usr/bin/chromium ]; then $(PY) bench/browser_live.py --duration 20 --repeat 3; \
+	else echo "bench/browser_live.py skipped: no /usr/bin/chromium"; fi
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -202,6 +202,9 @@ def main() -> None:
             page.goto(f"{base}/#token={token}")
             page.wait_for_selector("#view[data-ready='1']")
 
+            if args.viz:  # let viser load its scene first: the baseline is the page at rest
+                page.frame_locator("#viz-live").locator("canvas").first.wait_for(timeout=60_000)
+                time.sleep(5)
             idle_s = 10.0
             idle = measure(page, cdp, idle_s)
             report("idle Live view (baseline)", idle, None, idle_s)

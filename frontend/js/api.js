@@ -43,6 +43,7 @@ export async function api(method, path, body) {
   const text = await res.text();
   let data = null;
   if (text) { try { data = JSON.parse(text); } catch { data = text; } }
+  if (res.status === 401 && token) window.dispatchEvent(new CustomEvent("gf-unauthorized", { detail: path }));
   if (!res.ok) throw new ApiError(res.status, data && data.detail !== undefined ? data.detail : data);
   return data;
 }

@@ -169,6 +169,14 @@ document.getElementById("logout").addEventListener("click", () => {
   if (cleanup) { cleanup(); cleanup = null; }
   showLogin();
 });
+// A token revoked or expired while the console is open: back to the login form, saying why.
+window.addEventListener("gf-unauthorized", () => {
+  if (!ctx.me) return;
+  setToken(null); ctx.me = null;
+  if (ws) { const s = ws; ws = null; s.close(); }
+  if (cleanup) { try { cleanup(); } catch (e) { console.error(e); } cleanup = null; }
+  showLogin("Your token is no longer valid (revoked or expired): log in again.");
+});
 document.getElementById("abort").addEventListener("click", async () => {
   // One click, no dialog: the tool retracts at once.
   try { await post("/api/runs/abort"); }

@@ -105,6 +105,15 @@ def test_create_a_profile_with_its_live_preview_and_field_errors(page, console):
     stored = {p["name"]: p for p in console.api.get("/api/profiles").json()["items"]}["browser sine"]
     assert stored["profile"] == {"kind": "sinusoid", "amplitude": 4.0, "offset": 1.0, "frequency": 0.5, "ticks": 400}
     page.wait_for_selector(f"#profiles-table tr[data-id='{stored['id']}']")
+    # edit it: the stored row loads into the form, and saving changes it in place
+    page.click("#p-new")
+    page.click(f"#profiles-table tr[data-id='{stored['id']}']")
+    assert page.input_value("#p-amplitude") == "4" and page.input_value("#p-name") == "browser sine"
+    page.fill("#p-amplitude", "3")
+    page.click("#p-save")
+    page.wait_for_selector(f"#p-notice:has-text('Saved profile #{stored['id']}')")
+    assert console.api.get(f"/api/profiles/{stored['id']}").json()["profile"]["amplitude"] == 3.0
+    page.click("#p-new")
     # every kind has a form; a list of numbers is checked in the browser before it is sent
     page.select_option("#p-kind", "samples")
     page.fill("#p-name", "")
@@ -288,6 +297,32 @@ def test_compare_two_runs(page, console, objects):
     shoot(page, "09-compare")
 
 
+def test_a_safety_trip_shows_its_cause_and_values(page, console, objects):
+    limits = console.api.get("/api/cell/limits").json()
+    assert console.api.put("/api/cell/limits", json={**limits, "max_step": 0.5}).status_code == 200
+    try:
+        open_view(page, console, "live")
+        run_id = start_pass(page, objects, "short")
+        wait_state(page, "FAULTED")
+        fault = console.api.get(f"/api/runs/{run_id}").json()["fault"]
+        assert fault["cause"] == "step_limit"
+        banner = page.text_content("#fault")
+        assert "step_limit" in banner and "max_step 0.5" in banner and f"du {fault['values']['du']:.4g}" in banner
+        page.wait_for_selector("#live-fault:has-text('SAFETY TRIP')")
+        assert page.is_disabled("#start") and page.is_enabled("#reset")
+        shoot(page, "10-live-faulted")
+        page.click("#reset")
+        wait_state(page, "IDLE")
+    finally:
+        console.api.put("/api/cell/limits", json=limits)
+    # the run page marks the trip in red where it happened
+    open_view(page, console, f"runs/{run_id}")
+    page.wait_for_function("window.grindforceRun && window.grindforceRun.run.id === %d" % run_id)
+    marks = page.evaluate("window.grindforceRun.stack.markers")
+    assert {"x": 0, "label": "trip: step_limit", "alarm": True} in marks
+    page.wait_for_selector("#run-fault:has-text('step_limit')")
+
+
 def test_system_identification_and_save_the_fit(page, console):
     open_view(page, console, "sysid")
     page.select_option("#sx-kind", "frf")
@@ -296,7 +331,7 @@ def test_system_identification_and_save_the_fit(page, console):
     assert page.locator("#sx-plots .plot").count() == 3  # magnitude, phase, coherence
     # the sine tests of table 2 are drawn as crosses over the random-input curves
     assert page.locator("#sx-plots .u-legend", has_text="sine tests").count() == 2
-    shoot(page, "10-sysid-frf")
+    shoot(page, "11-sysid-frf")
     page.select_option("#sx-kind", "compliance")
     page.click("#sx-run")
     page.wait_for_selector("#sx-a:not(:has-text('—'))", timeout=60_000)
@@ -310,7 +345,7 @@ def test_system_identification_and_save_the_fit(page, console):
     saved = {m["name"]: m for m in console.api.get("/api/compliance-models").json()["items"]}["browser fit"]
     assert saved["source"] == "sysid"
     assert_allclose([saved["a"], saved["b"]], [fit["product"]["a"], fit["product"]["b"]])
-    shoot(page, "11-sysid-compliance")
+    shoot(page, "12-sysid-compliance")
 
 
 def test_a_viewer_sees_no_commands_and_the_api_refuses_them(page, console, objects):
@@ -323,7 +358,7 @@ def test_a_viewer_sees_no_commands_and_the_api_refuses_them(page, console, objec
     page.wait_for_selector("#viewer-note")
     assert page.locator("#start").count() == 0 and page.locator("#reset").count() == 0
     assert page.locator("#tare").count() == 0 and not page.is_visible("#abort")
-    shoot(page, "12-live-viewer")
+    shoot(page, "13-live-viewer")
     # trying anyway, with the viewer's own token: 403 from the API
     status = page.evaluate("""async (ids) => (await fetch('/api/runs', {method: 'POST',
         headers: {'Content-Type': 'application/json', Authorization: 'Bearer ' + localStorage.getItem('grindforce.token')},
@@ -359,4 +394,30 @@ def test_settings_limits_users_tokens_and_audit(page, console):
     me = console.api.get("/api/me", headers={"Authorization": f"Bearer {token}"}).json()
     assert me["user"]["name"] == "otto" and me["user"]["role"] == "operator"
     page.wait_for_selector("#users-table td:has-text('otto')")
-    shoot(page, "13-settings")
+    shoot(page, "14-settings")
+
+
+def test_runs_table_pages(page, console, objects):
+    from grindforce.store import crud
+    from grindforce.store.db import make_engine, make_sessionmaker
+
+    engine = make_engine(f"sqlite:///{console.server.tmp / 'gf.db'}")  # the server's own file (WAL: shared)
+    with make_sessionmaker(engine)() as s:
+        for i in range(25):
+            crud.create_run(s, spec={}, limits={}, law="nonlinear", ticks=10, name=f"paging {i}")
+        s.commit()
+    engine.dispose()
+    total = console.api.get("/api/runs", params={"limit": 1}).json()["total"]
+    assert total == len(objects["runs"]) + 25
+    open_view(page, console, "runs")
+    page.wait_for_selector("#page-info:has-text('1–20 of')")
+    assert page.text_content("#page-info") == f"1–20 of {total}" and page.is_disabled("#prev")
+    first = page.locator("#runs-table tbody tr[data-id]").first.get_attribute("data-id")
+    page.click("#next")
+    page.wait_for_selector(f"#page-info:has-text('21–{min(40, total)} of {total}')")
+    assert page.locator("#runs-table tbody tr[data-id]").count() == min(20, total - 20)
+    assert page.locator(f"#runs-table tbody tr[data-id='{first}']").count() == 0
+    page.click("#prev")
+    page.wait_for_selector("#page-info:has-text('1–20 of')")
+    page.select_option("#f-status", "created")
+    page.wait_for_selector("#page-info:has-text('of 25')")
