@@ -209,6 +209,7 @@ def main() -> None:
             idle = measure(page, cdp, idle_s)
             report("idle Live view (baseline)", idle, None, idle_s)
 
+            page.select_option("#live-window", "")  # the whole pass in the plots: the heaviest drawing
             run = api.post("/api/runs", json={"profile_id": profile, "controller_config_id": config,
                                               "compliance_model_id": model})
             assert run.status_code == 201, run.text

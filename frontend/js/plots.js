@@ -87,7 +87,7 @@ export class StackedPlots {
       const last = i === this.panels.length - 1;
       const opts = {
         title: p.title, width: plotWidth(container), height: p.height || height,
-        cursor: { sync: { key, setSeries: false }, drag: { x: drag, y: false, setScale: drag }, points: { size: 6 } },
+        cursor: { sync: { key, setSeries: false }, drag: { x: drag, y: false, setScale: drag }, points: { size: 6 }, y: false },
         legend: { live: true },
         scales: { x: { time: false, ...(xRange ? { range: xRange } : {}) }, y: p.yRange ? { range: p.yRange } : {} },
         axes: [

@@ -7,7 +7,8 @@ import { describeFault, refreshCell } from "../app.js";
 
 const CHANNELS = ["t", "r", "y", "psi", "e", "u", "d"];
 const T = 0.028;
-const WINDOWS = [["whole pass", ""], ["last 60 s", "60"], ["last 10 s", "10"]];
+const WINDOWS = [["auto", "auto"], ["whole pass", ""], ["last 60 s", "60"], ["last 10 s", "10"]];
+const AUTO_WHOLE_S = 120; // "auto": the whole pass up to 2 minutes, the last 60 s of a longer one
 const VIZ_KEY = "grindforce.live.viz";
 
 export async function mount(root, ctx) {
@@ -15,7 +16,7 @@ export async function mount(root, ctx) {
   const pick = { profile: h("select#pick-profile"), config: h("select#pick-config"), model: h("select#pick-model") };
   const startBtn = h("button.primary#start", { type: "button" }, "Start pass");
   const resetBtn = h("button#reset", { type: "button" }, "Reset");
-  const tareBtn = h("button#tare", { type: "button" }, "Tare sensor");
+  const tareBtn = h("button#tare", { type: "button", title: "Bias the force sensor: legal while the cell is ARMED (every pass tares as it arms)" }, "Tare sensor");
   const operator = ctx.can("operator");
   const windowSel = h("select#live-window", ...WINDOWS.map(([l, v]) => h("option", { value: v }, l)));
   const v = (id) => h(`span.v#${id}`, "—");
@@ -30,8 +31,8 @@ export async function mount(root, ctx) {
 
   const passPanel = h("div.panel#pass-panel", h("h2", "Pass"),
     operator
-      ? h("div.toolbar",
-          field("Force profile", pick.profile), field("Law configuration", pick.config), field("Compliance model", pick.model),
+      ? h("div",
+          h("div.toolbar.pickers", field("Force profile", pick.profile), field("Law configuration", pick.config), field("Compliance model", pick.model)),
           h("div.actions", startBtn, resetBtn, tareBtn))
       : h("p.muted#viewer-note", `Your role (${ctx.me.role}) can watch passes; operators start them.`),
     err, runInfo);
@@ -41,8 +42,8 @@ export async function mount(root, ctx) {
       passPanel,
       h("div.panel", h("div.readouts#readouts",
         readout("force y", ro.y, "N"), readout("desired r", ro.r, "N"), readout("error y − r", ro.e, "N"),
-        readout("running RMS error", ro.rms, "N"), readout("correction u", ro.u, "mm"), readout("tick k", ro.k),
-        readout("tick lateness p99", ro.late, "ms"))),
+        readout("RMS error", ro.rms, "N"), readout("correction u", ro.u, "mm"), readout("tick k", ro.k),
+        readout("lateness p99", ro.late, "ms"))),
       faultBox,
       h("div.panel", h("div.panel-head", h("h2", "Force, error and correction"), h("div.inline", h("label", { for: "live-window" }, "span"), windowSel)), plotsEl)),
     h("div.col.side",
@@ -57,7 +58,12 @@ export async function mount(root, ctx) {
   ], CHANNELS, { capacity: 32768 });
   window.grindforceLive = plots; // for tests and the frame-time benchmark
 
-  windowSel.addEventListener("change", () => plots.setWindow(windowSel.value ? Number(windowSel.value) : null));
+  function applyWindow() {
+    const v = windowSel.value;
+    if (v === "auto") plots.setWindow(plots.expected_s && plots.expected_s > AUTO_WHOLE_S ? 60 : null);
+    else plots.setWindow(v ? Number(v) : null);
+  }
+  windowSel.addEventListener("change", applyWindow);
 
   function showViz() {
     if (vizToggle.checked) {
@@ -75,6 +81,7 @@ export async function mount(root, ctx) {
     current = runId; lastK = -1; sumSq = 0; count = 0; markers = [];
     plots.clear();
     plots.expected_s = ticks ? ticks * T : null;
+    applyWindow();
     plots.setMarkers(markers);
     for (const el of Object.values(ro)) el.textContent = "—";
   }
@@ -212,7 +219,7 @@ export async function mount(root, ctx) {
     const id = Number(ev.run_id);
     if (id !== current) {  // a pass started elsewhere (another console, a script)
       reset(id, null);
-      get(`/api/runs/${id}`).then((run) => { plots.expected_s = run.ticks * T; showRun(run); }).catch(() => {});
+      get(`/api/runs/${id}`).then((run) => { plots.expected_s = run.ticks * T; applyWindow(); showRun(run); }).catch(() => {});
     }
     const col = Object.fromEntries(ev.columns.map((c, i) => [c, i]));
     let last = null;
