@@ -20,6 +20,7 @@ export const ctx = {
   listeners: new Set(),
   link: { frames: 0, lastSeq: null, gaps: 0, open: false },
   history: [],              // the last state changes, newest last: [{state, at}]
+  stateVersion: 0,          // state events received over the websocket
   can(role) { return !!this.me && ROLES.indexOf(this.me.role) >= ROLES.indexOf(role); },
   isActive() { return ACTIVE.has(this.cell.state); },
   on(fn) { this.listeners.add(fn); return () => this.listeners.delete(fn); },
@@ -85,6 +86,7 @@ function connectLive() {
     ctx.link.lastSeq = frame.seq;
     link.textContent = ctx.link.gaps ? `link ok · ${ctx.link.gaps} frames lost` : "link ok";
     for (const ev of frame.events || []) {
+      if (ev.type === "state") ctx.stateVersion++;
       if (ev.type === "state") setCell({ state: ev.state, legal: ev.legal || [], fault: ev.fault || null, run_id: runId(ev.run_id) ?? ctx.cell.run_id });
       else if (ev.type === "fault") setCell({ fault: ev });
       else if (ev.type === "stats") ctx.stats = ev;
@@ -95,8 +97,10 @@ function connectLive() {
 
 export async function refreshCell() {
   try {
+    const version = ctx.stateVersion;
     const c = await get("/api/cell");
-    setCell({ state: c.state, legal: c.legal_commands || [], fault: c.fault || null, run_id: runId(c.run_id), name: c.name });
+    // a state change that came over the websocket meanwhile is newer than this answer: keep it
+    if (version === ctx.stateVersion) setCell({ state: c.state, legal: c.legal_commands || [], fault: c.fault || null, run_id: runId(c.run_id), name: c.name });
     document.getElementById("cell-name").textContent = c.name ? `· ${c.name} (${c.backend})` : "";
     return c;
   } catch (e) { return null; }
