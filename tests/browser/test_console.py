@@ -7,6 +7,7 @@ compare and replay. Screenshots of every view are written to test-artifacts/scre
 from __future__ import annotations
 
 import csv
+import datetime
 import io
 import math
 
@@ -420,4 +421,11 @@ def test_runs_table_pages(page, console, objects):
     page.click("#prev")
     page.wait_for_selector("#page-info:has-text('1–20 of')")
     page.select_option("#f-status", "created")
+    page.wait_for_selector("#page-info:has-text('of 25')")
+    # dates: every run was created today
+    today = datetime.date.today()
+    page.fill("#f-since", (today + datetime.timedelta(days=1)).isoformat())
+    page.wait_for_selector("#page-info:has-text('0 runs')")
+    page.fill("#f-since", today.isoformat())
+    page.fill("#f-until", today.isoformat())
     page.wait_for_selector("#page-info:has-text('of 25')")
