@@ -164,6 +164,12 @@ def test_start_a_pass_see_live_samples_then_abort_and_retract(page, console, obj
     assert n > 20
     assert_allclose(live["r"][:n], stored["r"][:n])  # what the plot shows is what is stored
     assert page.text_content("#ro-force") != "—" and page.text_content("#ro-rms") != "—"
+    # a console opened mid-pass shows the pass from its start: stored samples, then the stream, no gap
+    page.reload()
+    page.wait_for_function("window.grindforceLive && window.grindforceLive.buffers.length > %d" % (len(live["t"]) + 40))
+    t = page.evaluate("window.grindforceLive.buffers.data.t")
+    assert t[0] == 0.0
+    assert_allclose(np.diff(t), 0.028, rtol=1e-9)
     shoot(page, "04-live-running")
     # ABORT: one click, no dialog (a dialog fails the test); the tool retracts (DEPART) and the pass ends ABORTED
     page.click("#abort")

@@ -78,7 +78,7 @@ export async function mount(root, ctx) {
   let lastK = -1, sumSq = 0, count = 0;
   let markers = [];
   function reset(runId, ticks = null) {
-    current = runId; lastK = -1; sumSq = 0; count = 0; markers = [];
+    current = runId; lastK = -1; sumSq = 0; count = 0; markers = []; latest = latestControl = null;
     plots.clear();
     plots.expected_s = ticks ? ticks * T : null;
     applyWindow();
@@ -88,6 +88,8 @@ export async function mount(root, ctx) {
   function addRow(r) {
     if (r.k <= lastK) return;   // already shown (a backfill overlapping the stream)
     lastK = r.k;
+    latest = r;
+    if (r.r != null && Number.isFinite(r.r)) latestControl = r;
     const e = r.r != null && r.y != null && Number.isFinite(r.r) && Number.isFinite(r.y) ? r.y - r.r : null;
     if (e !== null && r.state === "FORCE_CONTROL") { sumSq += e * e; count++; }
     plots.push({ t: r.t, r: r.r, y: r.y, psi: r.psi, e, u: r.u, d: r.d });
@@ -96,34 +98,52 @@ export async function mount(root, ctx) {
       plots.setMarkers(markers);
     }
   }
-  function showNow(r) {
-    ro.y.textContent = fixed(r.y, 2);  // the force now, in every state; r, e and u while force control runs
-    if (r.r != null && Number.isFinite(r.r)) {
-      ro.r.textContent = fixed(r.r, 2);
-      ro.e.textContent = r.y != null ? fixed(r.y - r.r, 3) : "—";
-      ro.u.textContent = fixed(r.u, 3);
+  let latest = null, latestControl = null;  // the last sample, and the last one with a desired force
+  function showNow() {
+    if (!latest) return;
+    ro.y.textContent = fixed(latest.y, 2);  // the force now, in every state; r, e and u of force control
+    ro.k.textContent = String(latest.k);
+    const c = latestControl;
+    if (c) {
+      ro.r.textContent = fixed(c.r, 2);
+      ro.e.textContent = c.y != null ? fixed(c.y - c.r, 3) : "—";
+      ro.u.textContent = fixed(c.u, 3);
     }
-    ro.k.textContent = String(r.k);
     ro.rms.textContent = count ? fixed(Math.sqrt(sumSq / count), 3) : "—";
   }
   const STATES = ["IDLE", "ARMED", "APPROACH", "FORCE_CONTROL", "DEPART", "COMPLETE", "ABORTED", "FAULTED"];
 
   // Joining mid-pass (or after one): the stored samples first, then the stream carries on.
+  // Stream rows that arrive while the stored ones load wait here, and are shown after them.
+  let queued = null;
+  const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
   async function backfill(runId) {
+    queued = [];
     try {
       const run = await get(`/api/runs/${runId}`);
       reset(runId, run.ticks);
-      const tr = await get(`/api/runs/${runId}/trace?${qs({ channels: ["k", "t", "r", "y", "psi", "u", "d", "state"] })}`);
-      const c = tr.channels;
-      let last = null;
-      for (let i = 0; i < c.k.length; i++) {
-        last = { k: c.k[i], t: c.t[i], r: c.r[i], y: c.y[i], psi: c.psi[i], u: c.u[i], d: c.d[i], state: STATES[c.state[i]] || "?" };
-        addRow(last);
+      // The store is up to trace_flush_s behind the stream: read again until the stored rows reach the queued ones.
+      for (let attempt = 0; ; attempt++) {
+        const tr = await get(`/api/runs/${runId}/trace?${qs({ channels: ["k", "t", "r", "y", "psi", "u", "d", "state"] })}`);
+        const c = tr.channels;
+        const first = queued.find((ev) => Number(ev.run_id) === runId);
+        const next = first ? first.rows[0][first.columns.indexOf("k")] : null;
+        const lastStored = c.k.length ? c.k[c.k.length - 1] : -1;
+        if (next === null || lastStored >= next - 1 || attempt >= 4) {
+          for (let i = 0; i < c.k.length; i++) {
+            addRow({ k: c.k[i], t: c.t[i], r: c.r[i], y: c.y[i], psi: c.psi[i], u: c.u[i], d: c.d[i], state: STATES[c.state[i]] || "?" });
+          }
+          break;
+        }
+        await sleep(400);
       }
-      if (last) showNow(last);
       showRun(run);
       if (run.fault) { ending = { fault: run.fault, retract: run.metrics?.retract || null }; showFault(); }
     } catch (e) { /* the run may not have samples yet; the stream fills in */ }
+    const rows = queued;
+    queued = null;
+    for (const ev of rows) onSamples(ev);
+    showNow();
   }
 
   function showRun(run) {
@@ -168,25 +188,6 @@ export async function mount(root, ctx) {
     body.replaceChildren(...rows.map(([k, val]) => h("tr", h("th", k), h("td", val))));
   }
 
-  // -- stored objects to pick from --------------------------------------------------------------
-  if (operator) {
-    try {
-      const [profiles, configs, models] = await Promise.all([
-        get("/api/profiles?limit=1000"), get("/api/controller-configs?limit=1000"), get("/api/compliance-models?limit=1000"),
-      ]);
-      options(pick.profile, profiles.items, { label: (p) => `${p.name} — ${p.kind}, ${fmt(p.duration_s)} s, peak ${fmt(p.peak_force)} N`, empty: profiles.items.length ? null : "(no stored profiles: create one)" });
-      options(pick.config, configs.items, { label: (c) => `${c.name} — ${c.law.kind}`, empty: configs.items.length ? null : "(no law configurations: create one)" });
-      options(pick.model, models.items, { label: (m) => `${m.name} — a ${fmt(m.a)} /mm, b ${fmt(m.b)} N/mm` });
-      const saved = JSON.parse(localStorage.getItem("grindforce.live.pick") || "{}");
-      for (const [k, sel] of Object.entries(pick)) if (saved[k] && [...sel.options].some((o) => o.value === saved[k])) sel.value = saved[k];
-      for (const sel of Object.values(pick)) sel.addEventListener("change", () => { gate(); localStorage.setItem("grindforce.live.pick", JSON.stringify(Object.fromEntries(Object.entries(pick).map(([k, s]) => [k, s.value])))); });
-    } catch (e) { err.textContent = `Could not load the stored objects: ${e.message}`; }
-  }
-  gate();
-  cellTable();
-  const cellTimer = setInterval(cellTable, 5000);
-  if (ctx.cell.run_id) backfill(ctx.cell.run_id);
-
   startBtn.addEventListener("click", async () => {
     err.textContent = "";
     startBtn.disabled = true;
@@ -216,18 +217,41 @@ export async function mount(root, ctx) {
       return;
     }
     if (ev.type !== "samples" || !ev.rows.length) return;
+    if (queued) { queued.push(ev); return; }
+    onSamples(ev);
+  });
+  function onSamples(ev) {
     const id = Number(ev.run_id);
     if (id !== current) {  // a pass started elsewhere (another console, a script)
       reset(id, null);
       get(`/api/runs/${id}`).then((run) => { plots.expected_s = run.ticks * T; applyWindow(); showRun(run); }).catch(() => {});
     }
     const col = Object.fromEntries(ev.columns.map((c, i) => [c, i]));
-    let last = null;
     for (const row of ev.rows) {
-      last = { k: row[col.k], t: row[col.t], r: row[col.r], y: row[col.y], psi: row[col.psi], u: row[col.u], d: row[col.d], state: row[col.state] };
-      addRow(last);
+      addRow({ k: row[col.k], t: row[col.t], r: row[col.r], y: row[col.y], psi: row[col.psi], u: row[col.u], d: row[col.d], state: row[col.state] });
     }
-    if (last) showNow(last);
-  });
-  return () => { off(); clearInterval(cellTimer); plots.destroy(); delete window.grindforceLive; };
+    showNow();
+  }
+  let gone = false, cellTimer = null; // the view may be left while it still loads
+  if (ctx.cell.run_id) backfill(ctx.cell.run_id); // the listener above queues the stream meanwhile
+
+  // -- stored objects to pick from --------------------------------------------------------------
+  if (operator) {
+    try {
+      const [profiles, configs, models] = await Promise.all([
+        get("/api/profiles?limit=1000"), get("/api/controller-configs?limit=1000"), get("/api/compliance-models?limit=1000"),
+      ]);
+      options(pick.profile, profiles.items, { label: (p) => `${p.name} — ${p.kind}, ${fmt(p.duration_s)} s, peak ${fmt(p.peak_force)} N`, empty: profiles.items.length ? null : "(no stored profiles: create one)" });
+      options(pick.config, configs.items, { label: (c) => `${c.name} — ${c.law.kind}`, empty: configs.items.length ? null : "(no law configurations: create one)" });
+      options(pick.model, models.items, { label: (m) => `${m.name} — a ${fmt(m.a)} /mm, b ${fmt(m.b)} N/mm` });
+      const saved = JSON.parse(localStorage.getItem("grindforce.live.pick") || "{}");
+      for (const [k, sel] of Object.entries(pick)) if (saved[k] && [...sel.options].some((o) => o.value === saved[k])) sel.value = saved[k];
+      for (const sel of Object.values(pick)) sel.addEventListener("change", () => { gate(); localStorage.setItem("grindforce.live.pick", JSON.stringify(Object.fromEntries(Object.entries(pick).map(([k, s]) => [k, s.value])))); });
+    } catch (e) { err.textContent = `Could not load the stored objects: ${e.message}`; }
+  }
+  gate();
+  cellTable();
+  if (!gone) cellTimer = setInterval(cellTable, 5000);
+
+  return () => { gone = true; off(); clearInterval(cellTimer); plots.destroy(); delete window.grindforceLive; };
 }
