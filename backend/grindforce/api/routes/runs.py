@@ -131,8 +131,11 @@ def _markers(session, run) -> list[dict]:
                             "alarm": int(state[i]) == 7})
     fault = run.fault or {}
     tick = fault.get("tick")
-    if isinstance(tick, int) and fault.get("cause") not in (None, "interrupted"):
-        out.append({"t": tick * units.SAMPLE_PERIOD, "k": tick, "label": f"trip: {fault.get('cause')}", "alarm": True})
+    cause = fault.get("cause")
+    if isinstance(tick, int) and cause not in (None, "interrupted"):
+        operator = cause in ("abort", "shutdown") or run.status.value == "aborted"  # not an alarm
+        label = f"aborted: {cause}" if operator else f"trip: {cause}"
+        out.append({"t": tick * units.SAMPLE_PERIOD, "k": tick, "label": label, "alarm": not operator})
     return out
 
 
