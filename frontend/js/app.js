@@ -101,7 +101,7 @@ export async function refreshCell() {
     const c = await get("/api/cell");
     // a state change that came over the websocket meanwhile is newer than this answer: keep it
     if (version === ctx.stateVersion) setCell({ state: c.state, legal: c.legal_commands || [], fault: c.fault || null, run_id: runId(c.run_id), name: c.name });
-    document.getElementById("cell-name").textContent = c.name ? `· ${c.name} (${c.backend})` : "";
+    document.getElementById("cell-name").textContent = c.name ? `· ${c.name} (${c.kind})` : "";
     return c;
   } catch (e) { return null; }
 }

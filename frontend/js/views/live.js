@@ -179,7 +179,13 @@ export async function mount(root, ctx) {
   async function cellTable() {
     const c = await refreshCell();
     if (!c) return;
-    const rows = [["cell", `${c.name} (${c.backend})`], ["worker", c.alive ? `running, pid ${c.worker_pid}` : "not running"],
+    const link = c.link || null;
+    const linkText = !link ? "— (reported during a pass)"
+      : `${link.connected ? "connected" : "DOWN"}${link.cycle_rate_hz ? `, ${fmt(link.cycle_rate_hz, 4)} Hz` : ""}` +
+        `, ${link.late_replies ?? 0} late, ${link.dropped_samples ?? 0} dropped` +
+        (link.last_sample_age_s != null ? `, last sample ${fmt(link.last_sample_age_s * 1000, 3)} ms ago` : "");
+    const rows = [["cell", `${c.name} (${c.kind})`], ["worker", c.alive ? `running, pid ${c.worker_pid}` : "NOT RUNNING"],
+      ["links", linkText],
       ["force cap", `${fmt(c.limits.force_cap)} N`], ["step limit", `${fmt(c.limits.max_step)} mm/tick`],
       ["correction", `${fmt(c.limits.min_correction)} … ${fmt(c.limits.max_correction)} mm`],
       ["live clients", String(c.clients)], ["3D view", c.viz_updates === null ? "off" : `${c.viz_clients} viewer(s), ${c.viz_updates} updates`]];
