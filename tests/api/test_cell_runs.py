@@ -190,8 +190,9 @@ def test_system_identification_runs_and_its_fit_becomes_a_model(cell):
     assert bad.status_code == 422 and "output" in json.dumps(bad.json()["detail"])
 
 
-def test_a_worker_that_dies_mid_pass_faults_its_run(tmp_path, migrated_db):
-    """If the loop worker process is killed, its run ends faulted (cause worker_exit) with its samples kept."""
+def test_a_worker_that_dies_mid_pass_faults_its_run_and_is_replaced(tmp_path, migrated_db):
+    """If the loop worker process is killed, its run ends faulted (cause worker_exit) with its samples kept,
+    and the server starts a new worker for the next pass."""
     import os
     import signal
 
@@ -211,6 +212,18 @@ def test_a_worker_that_dies_mid_pass_faults_its_run(tmp_path, migrated_db):
             time.sleep(0.1)
         assert run["status"] == "faulted" and run["fault"]["cause"] == "worker_exit"
         assert run["samples"] > 10
-        assert c.get("/api/cell").json()["alive"] is False
+        # the server starts a new worker, which comes up IDLE and runs the next pass
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            cellstate = c.get("/api/cell").json()
+            if cellstate.get("alive") and cellstate["worker_pid"] != pid:
+                break
+            time.sleep(0.2)
+        assert cellstate["alive"] and cellstate["worker_pid"] != pid and cellstate["worker_restarts"] == 1
+        assert cellstate["state"] == "IDLE"
+        again = c.post("/api/runs", {"spec": {"law": {"kind": "nonlinear"}, "profile": SHORT}}, role="engineer")
+        assert again.status_code == 201, again.text
+        assert wait_end(c, again.json()["id"])["status"] == "complete"
+        assert any(e["action"] == "cell.worker_restart" for e in c.audit())
     finally:
         c.client.__exit__(None, None, None)

@@ -18,6 +18,7 @@ it, else None; it is never stored).
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import sys
 from contextlib import asynccontextmanager
@@ -189,6 +190,36 @@ def _start_scene(settings: Settings):
         return None
 
 
+WORKER_CHECK_S = 0.5
+
+
+async def _watch_worker(app: FastAPI) -> None:
+    """Start a new loop worker if the running one dies (its run is already recorded faulted).
+
+    The new worker comes up IDLE; nothing is armed or moved until an operator starts a pass.
+    """
+    while True:
+        await asyncio.sleep(WORKER_CHECK_S)
+        sup = app.state.supervisor
+        if sup is None or sup.alive:
+            continue
+        log.error("the loop worker (pid %s) exited with code %s: starting a new one", sup.pid, sup.exitcode)
+        try:
+            await run_in_threadpool(sup.shutdown)
+            fresh = app.state.supervisor_factory(app.state.settings)
+            fresh.subscribe(app.state.event_router.handle)
+            await run_in_threadpool(fresh.start)
+        except Exception:
+            log.exception("could not start a new loop worker; retrying")
+            continue
+        app.state.supervisor = fresh
+        app.state.worker_restarts += 1
+        with app.state.sessions() as session:
+            crud.record_audit(session, action="cell.worker_restart", result="ok", target="cell",
+                              new={"pid": fresh.pid, "restarts": app.state.worker_restarts})
+            session.commit()
+
+
 def store_limits(app: FastAPI, limits: SafetyLimits) -> None:
     """Make ``limits`` the ones in force and keep them across restarts (the caller audits the change)."""
     with app.state.sessions() as session:
@@ -206,6 +237,7 @@ async def _lifespan(app: FastAPI):
     app.state.trace_writer = None
     app.state.hub = None
     app.state.scene = None
+    monitor = None
     try:
         await run_in_threadpool(_open_database, app)
         app.state.trace_writer = TraceWriter(app.state.sessions, settings.trace_flush_s)
@@ -219,10 +251,14 @@ async def _lifespan(app: FastAPI):
             supervisor.subscribe(app.state.event_router.handle)
             await run_in_threadpool(supervisor.start)
             app.state.supervisor = supervisor
+            app.state.worker_restarts = 0
+            monitor = asyncio.create_task(_watch_worker(app))
         log.info("grindforce %s serving at %s (loop: %s)", __version__, settings.base_url,
                  "running" if app.state.supervisor is not None else "absent")
         yield
     finally:
+        if monitor is not None:
+            monitor.cancel()
         if app.state.supervisor is not None:
             await run_in_threadpool(app.state.supervisor.shutdown)  # the worker retracts first
         if app.state.trace_writer is not None:

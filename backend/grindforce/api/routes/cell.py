@@ -212,6 +212,7 @@ def cell_state(request: Request, actor: ViewerDep, settings: SettingsDep, limits
         return {**out, "state": "OFFLINE", "legal_commands": [], "run_id": None, "fault": None, "stats": {}}
     run_id = sup.run_id
     return {**out, "state": sup.state, "legal_commands": sup.legal_commands, "alive": sup.alive, "worker_pid": sup.pid,
+            "worker_restarts": getattr(request.app.state, "worker_restarts", 0),
             "run_id": int(run_id) if run_id and str(run_id).isdigit() else run_id, "fault": sup.fault,
             "stats": nan_to_none(sup.stats), "link": nan_to_none(sup.link)}
 
