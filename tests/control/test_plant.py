@@ -189,9 +189,25 @@ def test_roll_off_in_the_time_domain(f_hz):
     assert_allclose(pos[1:], signal.lfilter(cfg.kernel(), 1.0, u)[:-1], atol=1e-12)
 
 
-def test_roll_off_needs_its_group_delay():
-    with pytest.raises(ValueError, match="roll_off needs robot_delay >= 4"):
-        PlantConfig(COMPLIANCE, robot_delay=3.5, roll_off=True)
+def test_roll_off_needs_room_for_a_causal_filter():
+    with pytest.raises(ValueError, match="roll_off needs robot_delay >= 2"):
+        PlantConfig(COMPLIANCE, robot_delay=1.5, roll_off=True)
+
+
+def test_roll_off_with_the_thesis_0_1_s_delay():
+    """The measured cell of table 3: a 0.1 s delay (3.571 ticks) with the roll-off, in one causal FIR."""
+    from grindforce.control.plant import ROLL_OFF_TAPS
+
+    delay = 0.1 / T
+    cfg = PlantConfig(COMPLIANCE, robot_delay=delay, roll_off=True)
+    f = np.array([1.11607, 2.23214, 4.46429, 8.92857])
+    h = cfg.frequency_response(f)
+    w = 2 * np.pi * f * T
+    roll = np.abs(np.exp(-1j * np.outer(w, np.arange(ROLL_OFF_TAPS.size))) @ ROLL_OFF_TAPS)
+    assert_allclose(np.abs(h), roll, atol=0.035)
+    phase = np.degrees(np.unwrap(np.angle(h)))
+    assert_allclose(phase, [-40.2, -80.4, -160.7, -321.4], atol=0.5)  # table 3 row *1
+    assert_allclose(cfg.kernel().sum(), 1.0, atol=1e-12)  # unit static gain: positions are reached
 
 
 # -- quantization, noise, sensor resolution -----------------------------------------------------

@@ -57,7 +57,7 @@ def message(data) -> str:
     ({"model": {"preset": "nope"}}, "model", "unknown preset 'nope'; known: thesis-sec5"),
     ({"model": {"preset": "thesis-sec5", "a": 1.0}}, "model", "either a preset or a and b"),
     ({"plant": {"robot_delai": 3}}, "plant.robot_delai", "Extra inputs are not permitted"),
-    ({"plant": {"roll_off": True, "robot_delay": 2}}, "plant", "roll_off needs robot_delay >= 4"),
+    ({"plant": {"roll_off": True, "robot_delay": 1}}, "plant", "roll_off needs robot_delay >= 2"),
     ({"delay": 0}, "delay", "greater than or equal to 1"),
     ({"disturbance": {"kind": "ramp", "grade": -5, "start": 100, "end": 50}}, "disturbance.ramp", "end must be after start"),
 ])

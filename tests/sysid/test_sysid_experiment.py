@@ -102,5 +102,5 @@ def test_spec_errors_name_the_field():
         ExperimentSpec(measurement_noise=-1)
     with pytest.raises(ValidationError, match="robot_delay"):
         ExperimentSpec(plant={"robot_delay": -2})
-    with pytest.raises(ValidationError, match=r"plant\n.*roll_off needs robot_delay >= 4 ticks"):
-        ExperimentSpec(plant={"robot_delay_s": 0.1, "roll_off": True})
+    with pytest.raises(ValidationError, match=r"plant\n.*roll_off needs robot_delay >= 2 ticks"):
+        ExperimentSpec(plant={"robot_delay_s": 0.05, "roll_off": True})

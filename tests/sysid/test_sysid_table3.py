@@ -100,8 +100,10 @@ def test_coherence_above_0_9_from_1_to_10_hz_without_noise(output):
     assert fr.band[0] <= 1.0 and fr.band[1] >= 9.9
 
 
-def test_with_roll_off_the_magnitudes_follow_the_plant():
-    spec = FrfStudySpec(units="thesis", plant={"robot_delay": 4, "roll_off": True}, output="position")
+@pytest.mark.parametrize("plant", [{"robot_delay": 4, "roll_off": True},
+                                   {"robot_delay_s": 0.1, "roll_off": True}], ids=["4 ticks", "0.1 s (table 3)"])
+def test_with_roll_off_the_magnitudes_follow_the_plant(plant):
+    spec = FrfStudySpec(units="thesis", plant=plant, output="position")
     result = run_frf_study(spec)
     plant = spec.plant.build("thesis")
     fr = result.response
@@ -119,6 +121,8 @@ def test_with_roll_off_the_magnitudes_follow_the_plant():
     assert ro.reference_gain == pytest.approx(ref, rel=0.03)
     assert_allclose(np.interp(8.93, ro.freqs, ro.relative), abs(plant.frequency_response([8.93])[0]) / ref, atol=0.05)
     assert 3.0 < ro.minus_3db < 5.5
+    # and the phase is still the pure delay: the measured cell of table 3 is a delay plus roll-off
+    assert abs(result.delay.tau - plant.robot_delay * T) < 0.1 * T
 
 
 def test_too_much_noise_leaves_the_fits_out_with_a_note():

@@ -17,9 +17,10 @@ Options that make it behave like the real cell, each off by default:
 * fractional robot delay (Lagrange interpolation of order up to 7 on the command
   history, e.g. 0.1 s = 3.571 ticks, so the loop sees 0.1 s plus the interface tick);
 * servo roll-off: a 9-tap linear-phase FIR that matches table 3's magnitudes
-  (about 0.96/0.86/0.63/0.46 at 1.1/2.2/4.5/8.9 Hz against the measured
+  (about 0.96/0.87/0.63/0.46 at 1.1/2.2/4.5/8.9 Hz against the measured
   0.90/0.83/0.65/0.45) and whose 4-tick group delay is part of the robot delay,
-  so the phase stays that of a pure delay;
+  so the phase stays that of a pure delay; for robot delays from 2 to 4 ticks (the
+  thesis' 0.1 s) a least-squares FIR gives the same magnitude with that delay;
 * integer-count command quantization (0.03125 mm);
 * sensor noise (Gaussian, seeded) and a sensor that reports whole multiples of
   its resolution (the thesis' sensor reported integer dN);
@@ -52,6 +53,34 @@ ROLL_OFF_TAPS = np.array(
 ROLL_OFF_TAPS = ROLL_OFF_TAPS / ROLL_OFF_TAPS.sum()
 """Linear-phase servo roll-off, fitted by least squares to table 3's magnitudes with unit DC gain."""
 ROLL_OFF_GROUP_DELAY = 4
+ROLL_OFF_MIN_DELAY = 2.0
+"""Shortest robot delay, ticks, for which a causal FIR can give the roll-off and the delay together."""
+
+
+def roll_off_with_delay(delay: float) -> np.ndarray:
+    """FIR taps giving the roll-off's magnitude with a pure delay of ``delay`` ticks (2 <= delay).
+
+    From 4 ticks the roll-off FIR is exact (its 4-tick group delay, then a Lagrange
+    fractional delay for the rest). Below, down to 2 ticks (e.g. the thesis' 0.1 s =
+    3.571 ticks), the taps are a least-squares fit of M(w) exp(-j w delay) over 0..0.9 pi,
+    M being the roll-off's magnitude, with unit gain at DC; about int(2 delay) + 1 taps
+    centred on the delay (0.1 s: 8 taps, phase within 0.25 degrees of the pure delay and
+    magnitude within 0.03 of the roll-off at table 3's frequencies).
+    """
+    if not delay >= ROLL_OFF_MIN_DELAY:
+        raise ValueError(f"roll_off needs robot_delay >= {ROLL_OFF_MIN_DELAY:g} ticks, got {delay}")
+    if delay >= ROLL_OFF_GROUP_DELAY:
+        return np.convolve(lagrange_fractional_delay(delay - ROLL_OFF_GROUP_DELAY), ROLL_OFF_TAPS)
+    n_taps = int(2 * delay) + 1
+    w = np.linspace(0.0, 0.9 * np.pi, 300)
+    magnitude = np.abs(np.exp(-1j * np.outer(w, np.arange(ROLL_OFF_TAPS.size))) @ ROLL_OFF_TAPS)
+    target = magnitude * np.exp(-1j * w * delay)
+    a = np.exp(-1j * np.outer(w, np.arange(n_taps)))
+    ar, br = np.vstack([a.real, a.imag]), np.concatenate([target.real, target.imag])
+    # least squares with the equality sum(h) = 1 (unit DC gain), by its KKT system
+    ones = np.ones((1, n_taps))
+    kkt = np.block([[2 * ar.T @ ar, ones.T], [ones, np.zeros((1, 1))]])
+    return np.linalg.solve(kkt, np.concatenate([2 * ar.T @ br, [1.0]]))[:n_taps]
 
 
 def lagrange_fractional_delay(delay: float, max_order: int = 7) -> np.ndarray:
@@ -111,10 +140,10 @@ class PlantConfig:
     def __post_init__(self):
         if not math.isfinite(self.robot_delay) or self.robot_delay < 0:
             raise ValueError(f"robot_delay must be >= 0 ticks, got {self.robot_delay!r}")
-        if self.roll_off and self.robot_delay < ROLL_OFF_GROUP_DELAY:
+        if self.roll_off and self.robot_delay < ROLL_OFF_MIN_DELAY:
             raise ValueError(
-                f"roll_off needs robot_delay >= {ROLL_OFF_GROUP_DELAY} ticks "
-                f"(its FIR's group delay), got {self.robot_delay}"
+                f"roll_off needs robot_delay >= {ROLL_OFF_MIN_DELAY:g} ticks "
+                f"(a causal filter must have room for the roll-off), got {self.robot_delay}"
             )
         if self.contact not in ("contact", "bilateral", "single_branch"):
             raise ValueError(f"contact must be contact, bilateral or single_branch, got {self.contact!r}")
@@ -135,8 +164,7 @@ class PlantConfig:
     def kernel(self) -> np.ndarray:
         """FIR taps on the command history, index 0 = the command sent last."""
         if self.roll_off:
-            frac = lagrange_fractional_delay(self.robot_delay - ROLL_OFF_GROUP_DELAY)
-            return np.convolve(frac, ROLL_OFF_TAPS)
+            return roll_off_with_delay(self.robot_delay)
         return lagrange_fractional_delay(self.robot_delay)
 
     def frequency_response(self, freqs_hz) -> np.ndarray:

@@ -78,7 +78,7 @@ class PlantSpec(BaseModel):
 
     @model_validator(mode="after")
     def _buildable(self):
-        # PlantConfig checks combinations the fields cannot (roll_off needs robot_delay >= 4):
+        # PlantConfig checks combinations the fields cannot (roll_off needs robot_delay >= 2):
         # report them here, naming the plant, not later as a crash in simulate.
         self.build("product")
         return self
