@@ -1,5 +1,11 @@
 # The grindforce console server on the simulated cell. Build from the repository root:
 #   docker compose up --build      (see docker-compose.yml: database on a named volume, port on localhost)
+FROM node:20-slim AS frontend
+# uPlot for the browser console, from the npm registry (the lock file pins it)
+WORKDIR /fe
+COPY frontend/package.json frontend/package-lock.json ./
+RUN npm ci --no-audit --no-fund
+
 FROM python:3.11-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1 \
@@ -10,6 +16,7 @@ COPY pyproject.toml README.md ./
 COPY backend ./backend
 COPY migrations ./migrations
 COPY frontend ./frontend
+COPY --from=frontend /fe/node_modules ./frontend/node_modules
 COPY examples ./examples
 # Editable, so the package finds migrations/ and frontend/ beside it as in a checkout.
 RUN pip install -e . && mkdir -p /data
