@@ -40,3 +40,18 @@ def test_the_image_serves_what_compose_runs():
         assert f"COPY {folder} ./{folder}" in dockerfile
     assert '"127.0.0.1:8000:8000"' in compose and "grindforce-data:/data" in compose
     assert "sqlite:////data/grindforce.db" in compose
+
+
+def test_the_compose_environment_is_valid_server_settings(monkeypatch):
+    """Every GRINDFORCE_* variable the compose file sets is one the server accepts."""
+    import yaml
+
+    from grindforce.settings import load_settings
+
+    compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    env = compose["services"]["grindforce"]["environment"]
+    assert env and all(k.startswith("GRINDFORCE_") for k in env)
+    for k, v in env.items():
+        monkeypatch.setenv(k, str(v))
+    s = load_settings()
+    assert s.cell.kind == "simulated" and s.database_url == env["GRINDFORCE_DATABASE_URL"]
