@@ -227,3 +227,16 @@ def test_a_worker_that_dies_mid_pass_faults_its_run_and_is_replaced(tmp_path, mi
         assert any(e["action"] == "cell.worker_restart" for e in c.audit())
     finally:
         c.client.__exit__(None, None, None)
+
+
+def test_system_identification_is_refused_on_a_hardware_cell(tmp_path, migrated_db):
+    """The studies drive the simulated plant; a console configured for a real cell says so instead of faking it."""
+    shutil.copy(migrated_db, tmp_path / "gf.db")
+    settings = make_settings(tmp_path, cell={"enabled": False, "kind": "valii_astek",
+                                             "robot": {"port": "/dev/null"}, "sensor": {"port": "/dev/null"}})
+    c = start_console(create_app(settings))
+    try:
+        r = c.post("/api/sysid/experiments", {"kind": "frf"}, role="engineer")
+        assert r.status_code == 409 and "simulated cell only" in r.json()["detail"]
+    finally:
+        c.client.__exit__(None, None, None)

@@ -142,6 +142,10 @@ def _public(row) -> dict:
 async def run_experiment(body: ExperimentRequest, request: Request, actor: EngineerDep, session: SessionDep,
                          settings: SettingsDep):
     """Run an experiment on the cell and store its result (a 1024-sample record takes a few ms on the simulator)."""
+    if settings.cell.kind != "simulated":
+        # The studies drive the simulated plant open loop; on a real cell they would have to run
+        # through the loop worker and its safety supervisor, which is not built yet.
+        raise ConflictError(f"system identification runs on the simulated cell only; this cell is {settings.cell.kind}")
     sup = request.app.state.supervisor
     if sup is not None and sup.state in ("ARMED", "APPROACH", "FORCE_CONTROL", "DEPART"):
         raise ConflictError(f"the cell is {sup.state}: identification waits until the pass has ended")
