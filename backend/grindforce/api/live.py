@@ -23,7 +23,6 @@ import asyncio
 import json
 import logging
 import math
-import threading
 import time
 from typing import Any
 
@@ -107,8 +106,7 @@ class RunRecorder:
                 log.exception("could not record the loss of the worker for run %s", run_id)
 
     def _finish(self, run_id: int, record: dict) -> None:
-        state = record.get("state") or record.get("final_state")
-        status = END_STATUS.get(state, RunStatus.faulted)
+        status = END_STATUS.get(record.get("state"), RunStatus.faulted)
         metrics = nan_to_none(record.get("metrics")) or {}
         for key in ("lateness", "force_control_ticks", "rows", "retract", "duration_s", "stale_samples"):
             if key in record and key not in metrics:
@@ -211,24 +209,23 @@ class EventRouter:
         self.hub = hub
         self.scene = scene
         self.contour_speed = 8.89
-        self._lock = threading.Lock()
 
     def handle(self, event: dict) -> None:
-        for part in (self.recorder, self.hub, self):
-            if part is None:
+        consumers = (
+            ("recorder", self.recorder.handle if self.recorder else None),
+            ("live hub", self.hub.publish if self.hub else None),
+            ("3D view", self._viz if self.scene is not None else None),
+        )
+        for name, consume in consumers:
+            if consume is None:
                 continue
             try:
-                if part is self:
-                    self._viz(event)
-                elif part is self.hub:
-                    part.publish(event)
-                else:
-                    part.handle(event)
-            except Exception:
-                log.exception("event consumer %s failed on a %s event", type(part).__name__, event.get("type"))
+                consume(event)
+            except Exception:  # one consumer's failure never stops the others (or the worker's events)
+                log.exception("the %s failed on a %s event", name, event.get("type"))
 
     def _viz(self, event: dict) -> None:
-        if self.scene is None or event.get("type") != "samples" or not event.get("rows"):
+        if event.get("type") != "samples" or not event.get("rows"):
             return
         cols = {c: i for i, c in enumerate(event["columns"])}
         row = event["rows"][-1]

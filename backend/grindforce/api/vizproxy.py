@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from urllib.parse import urlencode
 from typing import Awaitable, Callable
 
 import httpx
@@ -40,7 +41,7 @@ def make_viz_router(get_port: Callable[[], int | None], authenticate: Authentica
         port = get_port()
         if port is None:
             raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, "the 3D view is not running")
-        query = "&".join(f"{k}={v}" for k, v in request.query_params.multi_items() if k != "token")
+        query = urlencode([(k, v) for k, v in request.query_params.multi_items() if k != "token"])
         url = f"http://127.0.0.1:{port}/{path}" + (f"?{query}" if query else "")
         async with httpx.AsyncClient(timeout=10.0) as client:
             try:
