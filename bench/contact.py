@@ -61,8 +61,10 @@ def figures(rec, a, channel, force, limits):
     first = int(np.argmax(f > 0))
     touch = int(np.argmax(f >= limits.contact_threshold)) if np.any(f >= limits.contact_threshold) else None
     near = np.nonzero(np.abs(f - force) <= 1.0)[0]
+    period = rec.get("period_s") or T
     out.update(peak=float(f.max()), excess=float(f.max()) - force, lost=bool(np.any(f[first:] <= 0)),
-               t_contact=None if touch is None else touch * T, t_near=float(near[0]) * T if near.size else None)
+               t_contact=None if touch is None else touch * period,
+               t_near=float(near[0]) * period if near.size else None)
     return out
 
 
@@ -90,13 +92,16 @@ def one_emulated(kind, force, offset, limits, tmp):
         cell = {"kind": "valii_astek",
                 "robot": {"port": emu.ready["robot_port"], "max_late_cycles": 100, "request_timeout_s": 0.5},
                 "sensor": {"port": emu.ready["sensor_port"], "max_stale_samples": 20, "sample_timeout_s": 0.015}}
-    else:
+    else:  # "rsi": at its own rate (the default, a tick every 4 ms cycle); "rsi-28": the thesis' 28 ms loop, spread
+        period = {"rsi": [], "rsi-28": ["--period", "0.028"]}[kind]
         rsi_port, netft_port = free_udp_ports(2)
-        emu = Emulator(["rsi", *common, "--console", f"127.0.0.1:{rsi_port}", "--netft-port", str(netft_port)])
+        emu = Emulator(["rsi", *common, "--console", f"127.0.0.1:{rsi_port}", "--netft-port", str(netft_port),
+                        *period])
         cell = {"kind": "rsi_netft",
                 "robot": {"listen_host": "127.0.0.1", "listen_port": rsi_port, "robot_host": "127.0.0.1",
                           "robot_port": emu.ready["rsi_source_port"], "start_timeout_s": 5, "depart_timeout_s": 1.5,
-                          "max_late_in_row": 50, "max_late_in_window": 900, "stall_timeout_s": 0.5},
+                          "max_late_in_row": 50, "max_late_in_window": 900, "stall_timeout_s": 0.5,
+                          **({"period_s": 0.028} if period else {})},
                 "sensor": {"host": "127.0.0.1", "port": netft_port, "max_stale_samples": 20}}
     try:
         p = Pass(cell, spec, {**LOOSE, **limits.model_dump(exclude_defaults=True)})
@@ -145,7 +150,10 @@ def main():
         hw_offsets = np.arange(-5.0, 5.0 + 1e-9, args.hardware_step)
         with tempfile.TemporaryDirectory() as tmp:
             for kind, name in (("valii", "emulated VAL-II ALTER + Astek FS6 (thesis plant, measured force)"),
-                               ("rsi", "emulated KUKA RSI 4 ms + ATI Net F/T (thesis plant, measured force)")):
+                               ("rsi", "emulated KUKA RSI 4 ms at its own rate + ATI Net F/T (thesis plant, "
+                                       "measured force; a direct start's first deflection in one cycle is refused)"),
+                               ("rsi-28", "emulated KUKA RSI 4 ms, a 28 ms loop spread over the cycles + ATI Net F/T "
+                                          "(thesis plant, measured force)")):
                 table(name, lambda off, limits, kind=kind: one_emulated(kind, args.force, off, limits, tmp),
                       hw_offsets, direct, soft)
 

@@ -7,7 +7,9 @@ loop's PassRunner, each emulator in its own process, and prints figures; nothing
 
 Then the RSI figures of issue 10: ``--rsi-passes`` healthy passes of ``--rsi-seconds`` each on
 one emulator with the product's default RSI settings and safety limits (only the addresses
-set), printing the trips; the late replies as the robot counts them (a reply that has not
+set: RSI at its own rate, a tick every 4 ms cycle; ``--rsi-period 0.028`` for the thesis' 28 ms loop
+spread over the cycles; at its own rate each pass starts with a contact search, as a direct start's
+first deflection in one cycle is refused), printing the trips; the late replies as the robot counts them (a reply that has not
 reached the robot before its next cycle, by the kernel's arrival stamp) beside the baseline in
 the same run, the emulator's former rule (replies this process had not read 0.9 cycle after the
 cycle began); and one pass with forged datagrams (a ``<Rob>`` from a stranger socket, IPOC jumps
@@ -34,6 +36,7 @@ from grindforce.cell.factory import make_cell
 from grindforce.control.simulate import simulate
 from grindforce.control.spec import RunSpec
 from grindforce.loop.runner import PassRunner
+from grindforce.loop.safety import SafetyLimits
 from grindforce.loop.worker import tune_process
 
 BACKEND = Path(__file__).resolve().parents[1] / "backend"
@@ -72,10 +75,11 @@ def run(name, cfg, spec):
     rec, h = runner.record, cells[-1].health()
     a = runner.samples()
     y = a["y"][a["state"] == "FORCE_CONTROL"]
-    sim = simulate(spec).y
+    period = rec["period_s"]
+    sim = simulate(spec.at_period(period)).y
     lat = rec["lateness"]
-    print(f"{name}: state {rec['state']}, {y.size} ticks in {wall:.2f} s "
-          f"(ratio to {spec.ticks} x 28 ms: {wall / (spec.ticks * 0.028):.3f})")
+    print(f"{name}: state {rec['state']}, {y.size} ticks of {period * 1000:g} ms in {wall:.2f} s "
+          f"(ratio to {sim.size} x {period * 1000:g} ms: {wall / (sim.size * period):.3f})")
     print(f"  tick lateness p50 {lat.get('p50_ms')} ms, p99 {lat.get('p99_ms')} ms, max {lat.get('max_ms')} ms")
     print(f"  late replies {h.late_replies}, robot cycle rate {h.cycle_rate_hz:.2f} Hz, dropped {h.dropped_samples}")
     if "max_reply_latency_us" in h.detail:
@@ -95,15 +99,29 @@ RESPONDER = {}
 """Overrides of the responder's settings (--responder-priority 0: normal scheduling, the comparison)."""
 
 
-def rsi_trips(path: Path, seconds: float, passes: int, cycle: float = 0.004):
-    """``passes`` fault-free passes of ``seconds`` each on one emulator, default settings: trips and late replies."""
+SEARCH = SafetyLimits(contact_uncertainty=2.0)
+"""At RSI's own rate a pass starts with a contact search and soft landing (a direct start's first deflection,
+about 4 mm, would go in one 4 ms cycle and is refused); the rest are the default limits."""
+
+
+def rsi_trips(path: Path, seconds: float, passes: int, cycle: float = 0.004, period: float | None = None):
+    """``passes`` fault-free passes of ``seconds`` each on one emulator, default settings: trips and late replies.
+
+    ``period`` None: the default, RSI at its own rate (every cycle a tick, a contact search first); 0.028: the
+    thesis' loop, each tick spread over its cycles (a direct start)."""
     ticks = max(10, round(seconds / 0.028))
     spec = thesis_spec(ticks)
     path.write_text(spec.model_dump_json())
     rsi_port, netft_port = free_ports(2)
+    extra = [] if period is None else ["--period", str(period)]
     proc, ready = emulator("rsi", "--spec", str(path), "--console", f"127.0.0.1:{rsi_port}",
-                           "--netft-port", str(netft_port), "--cycle", str(cycle))
-    print(f"RSI healthy passes: {passes} x {ticks} ticks ({ticks * 0.028:.1f} s), RSI cycle {cycle * 1000:g} ms, "
+                           "--netft-port", str(netft_port), "--cycle", str(cycle), *extra)
+    tick = cycle if period is None else period
+    limits = SEARCH if period is None else None
+    mode = ("RSI at its own rate, a contact search first" if period is None else
+            f"a {period * 1000:g} ms loop spread over the cycles, a direct start")
+    print(f"RSI healthy passes: {passes} x {ticks * 0.028:.1f} s ({round(ticks * 0.028 / tick)} ticks of "
+          f"{tick * 1000:g} ms: {mode}), RSI cycle {cycle * 1000:g} ms, "
           f"default settings and safety limits; kernel arrival stamps: {ready.get('kernel_timestamps')}; "
           f"emulator {ready.get('scheduler')}")
     d = RsiConfig()
@@ -112,9 +130,10 @@ def rsi_trips(path: Path, seconds: float, passes: int, cycle: float = 0.004):
     trips = 0
     for i in range(passes):
         cells = []
-        cfg = rsi_cell(ready, rsi_port, netft_port, cycle_s=cycle, **RESPONDER)
+        cfg = rsi_cell(ready, rsi_port, netft_port, cycle_s=cycle, **({} if period is None else {"period_s": period}),
+                       **RESPONDER)
         runner = PassRunner(cell_factory=lambda s, cells=cells, cfg=cfg: cells.append(make_cell(cfg, s)) or cells[-1])
-        armed = runner.arm(spec)
+        armed = runner.arm(spec, limits)
         if not armed.ok:
             print(f"  pass {i + 1}: not armed: {armed.message}")
             trips += 1
@@ -141,7 +160,9 @@ def rsi_trips(path: Path, seconds: float, passes: int, cycle: float = 0.004):
 
 
 def rsi_forged(path: Path, forged: int = 20, jumps: int = 20):
-    """One pass with forged <Rob>s from a stranger socket and IPOC jumps from the robot's: answered (0)."""
+    """One pass with forged <Rob>s from a stranger socket and IPOC jumps from the robot's: answered (0).
+
+    On the 28 ms loop (a direct start from 5 N); the responder's filter is the same at any period."""
     spec = thesis_spec(150)
     path.write_text(spec.model_dump_json())
     rsi_port, netft_port = free_ports(2)
@@ -151,11 +172,11 @@ def rsi_forged(path: Path, forged: int = 20, jumps: int = 20):
     spec = thesis_spec(max(150, cycles_needed // 7 + 10))
     path.write_text(spec.model_dump_json())
     proc, ready = emulator("rsi", "--spec", str(path), "--console", f"127.0.0.1:{rsi_port}",
-                           "--netft-port", str(netft_port), *args)
+                           "--netft-port", str(netft_port), "--period", "0.028", *args)
     results = {}
     for label, robot in (("robot_port configured", {}), ("robot_port latched (None)", {"robot_port": None})):
         cells = []
-        cfg = rsi_cell(ready, rsi_port, netft_port, **robot)
+        cfg = rsi_cell(ready, rsi_port, netft_port, period_s=0.028, **robot)
         runner = PassRunner(cell_factory=lambda s, cells=cells, cfg=cfg: cells.append(make_cell(cfg, s)) or cells[-1])
         runner.arm(spec)
         runner.start_pass()
@@ -192,6 +213,8 @@ def main():
     ap.add_argument("--priority", type=int, default=10,
                     help="SCHED_FIFO priority of this process (the loop thread), as the loop worker's real-time "
                          "option would give it on a cell (0: normal scheduling)")
+    ap.add_argument("--rsi-period", type=float, default=None,
+                    help="the healthy passes' loop tick, s (default: RSI at its own rate; 0.028: spread)")
     ap.add_argument("--responder-priority", type=int, default=None,
                     help="the RSI responder's SCHED_FIFO priority (default: the setting's default; 0: normal)")
     args = ap.parse_args()
@@ -203,7 +226,7 @@ def main():
     if args.rsi_passes:
         with tempfile.TemporaryDirectory() as tmp:
             rsi_forged(Path(tmp) / "forged.json")
-            rsi_trips(Path(tmp) / "healthy.json", args.rsi_seconds, args.rsi_passes)
+            rsi_trips(Path(tmp) / "healthy.json", args.rsi_seconds, args.rsi_passes, period=args.rsi_period)
     if args.only_rsi:
         return
     spec = RunSpec.model_validate({
@@ -224,9 +247,9 @@ def main():
         path.write_text(rsi_spec.model_dump_json())
         rsi_port, netft_port = free_ports(2)
         proc, ready = emulator("rsi", "--spec", str(path), "--console", f"127.0.0.1:{rsi_port}",
-                               "--netft-port", str(netft_port))
-        run("RSI + Net F/T", rsi_cell(ready, rsi_port, netft_port, max_late_replies=1000, max_late_in_row=50),
-            rsi_spec)
+                               "--netft-port", str(netft_port), "--period", "0.028")
+        run("RSI + Net F/T (28 ms loop spread over the 4 ms cycles: the spec's direct start)",
+            rsi_cell(ready, rsi_port, netft_port, max_late_replies=1000, max_late_in_row=50, period_s=0.028), rsi_spec)
         print("  emulator:", {k: v for k, v in finish(proc).items()
                               if k in ("late_replies", "late_by_old_window", "replies")})
 

@@ -97,5 +97,33 @@ def test_without_a_worker_a_4ms_cell_is_identified_by_simulation_at_4ms(tmp_path
             assert res["delay"]["tau_s"] == pytest.approx(0.02, abs=1e-4)
             comp = c.post("/api/sysid/experiments", {"kind": "compliance", "ticks": 256}, role="engineer")
             assert comp.status_code == 201 and comp.json()["spec"]["pair_delay"] == 5, comp.text
+            # tuning for the identified cell runs its scenarios at the cell's 4 ms: n = 5 ticks + the interface's
+            tuned = c.post(f"/api/sysid/experiments/{frf.json()['id']}/tune",
+                           {"law": {"kind": "nonlinear", "gain": 0.14}, "save": False}, role="engineer")
+            assert tuned.status_code == 201, tuned.text
+            t = tuned.json()
+            assert t["cell"]["period_s"] == 0.004 and t["cell"]["robot_delay_s"] == pytest.approx(0.02, abs=1e-4)
+            assert t["delay"] == 6 and t["score"] <= t["default_score"]
         finally:
             c.client.__exit__(None, None, None)
+
+
+def test_the_dry_run_predicts_a_4ms_pass_at_4ms(fast_cell):
+    """Issue 15: the prediction runs at the cell's period (the ideal cell, nothing identified: its nominal plant),
+    so on the ideal cell it is the pass the worker then runs, sample for sample in time."""
+    c = fast_cell
+    profile = c.post("/api/profiles", {"name": "short sine", "profile": SHORT}).json()
+    models = c.get("/api/compliance-models").json()["items"]
+    model = next(m["id"] for m in models if m["name"] == "thesis-a0.011-b0.17")
+    config = c.post("/api/controller-configs", {"name": "nl", "law": {"kind": "nonlinear", "gain": 0.14}}).json()
+    body = {"profile_id": profile["id"], "controller_config_id": config["id"], "compliance_model_id": model}
+    dry = c.post("/api/runs/dryrun", body, role="operator")
+    assert dry.status_code == 200, dry.text
+    d = dry.json()["dry_run"]
+    assert d["period_s"] == 0.004 and d["ticks"] == 420 and d["model"]["period_s"] == 0.004
+    assert_allclose(np.diff(d["traces"]["t"][:3]), 0.004, rtol=0, atol=1e-12)
+    r = c.post("/api/runs", body, role="operator")
+    assert r.status_code == 201, r.text
+    run = wait_end(c, r.json()["id"])
+    assert run["status"] == "complete"
+    assert d["metrics"]["rms_error"] == pytest.approx(run["metrics"]["rms_error"], rel=0.02)

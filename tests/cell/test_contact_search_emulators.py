@@ -20,7 +20,7 @@ from grindforce.control.simulate import simulate
 from grindforce.control.spec import RunSpec
 
 from .hil_harness import TOLERANT_LIMITS, Pass, thesis_like_spec
-from .test_rsi_netft import config as rsi_config, never_misanswered, start as rsi_start
+from .test_rsi_netft import OWN_RATE, SPREAD, config as rsi_config, never_misanswered, start as rsi_start
 from .test_valii_astek import config as valii_config
 
 R0 = 10.0
@@ -39,15 +39,21 @@ def run_valii(emulator, spec_file, spec, offset, limits=SEARCH, mode="cumulative
     return p, emu.finish()
 
 
-def run_rsi(emulator, spec_file, spec, offset, limits=SEARCH):
-    emu, link = rsi_start(emulator, spec_file, spec, "--surface-offset", str(offset))
-    p = Pass(rsi_config(link), spec, limits)
+def run_rsi(emulator, spec_file, spec, offset, limits=SEARCH, period=SPREAD):
+    emu, link = rsi_start(emulator, spec_file, spec, "--surface-offset", str(offset), period=period)
+    p = Pass(rsi_config(link, period=period), spec, limits)
     summary = emu.finish()
     never_misanswered(summary)
     return p, summary
 
 
-RUNS = {"valii": run_valii, "rsi": run_rsi}
+def run_rsi_own_rate(emulator, spec_file, spec, offset, limits=SEARCH):
+    """RSI at its own rate (the default): the search and the landing run every 4 ms cycle."""
+    return run_rsi(emulator, spec_file, spec, offset, limits, period=OWN_RATE)
+
+
+RUNS = {"valii": run_valii, "rsi": run_rsi, "rsi-own-rate": run_rsi_own_rate}
+CYCLES_PER_TICK = {"valii": 1, "rsi": 7, "rsi-own-rate": 1}
 
 
 def landing_figures(p: Pass):
@@ -58,7 +64,7 @@ def landing_figures(p: Pass):
     return float(np.nanmax(y)), bool(np.any(y[touch:] <= 0))
 
 
-@pytest.mark.parametrize("cell", ["valii", "rsi"])
+@pytest.mark.parametrize("cell", ["valii", "rsi", "rsi-own-rate"])
 @pytest.mark.parametrize("offset", [-5.0, -2.0, 3.0, 5.0])
 def test_the_hardware_cells_find_the_surface_and_land_softly(emulator, spec_file, cell, offset):
     spec = constant_spec()
@@ -74,12 +80,14 @@ def test_the_hardware_cells_find_the_surface_and_land_softly(emulator, spec_file
     # the path was held during the search and landing: the robot released it once, as force control began
     a = p.samples
     pre = a["state"] == "APPROACH"
-    assert summary["path_started_at"][0] >= (np.count_nonzero(pre) - 1) * (1 if cell == "valii" else 7)
+    assert summary["path_started_at"][0] >= (np.count_nonzero(pre) - 1) * CYCLES_PER_TICK[cell]
     # from the landing on the pass is the nominal one: the surface offset is folded into the law's corrections
     # and the path starts at its first point, so the force follows simulate() of the spec (no offset, a direct
     # start on the nominal surface; the -5 % ramp leaves the law its usual small bias)
-    y, sim = p.force_control("y"), simulate(spec).y
-    assert np.median(np.abs(y[10:] - sim[10:])) <= 0.25, (y, sim)
+    period = p.record["period_s"]
+    y, sim = p.force_control("y"), simulate(spec.at_period(period)).y
+    skip = round(10 * 0.028 / period)  # the first 0.28 s
+    assert np.median(np.abs(y[skip:] - sim[skip:])) <= 0.25, (y, sim)
     assert p.retracted()
 
 

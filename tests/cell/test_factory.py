@@ -51,7 +51,35 @@ def test_defaults_are_the_documented_ones():
     v = ValiiConfig(port="/dev/ttyS0")
     assert (v.baudrate, v.mode, v.period_s, v.max_late_cycles) == (115200, "cumulative", 0.028, 3)
     r = RsiConfig()
-    assert (r.listen_port, r.cycle_s, r.period_s) == (49001, 0.004, 0.028)
+    assert (r.listen_port, r.cycle_s, r.period_s) == (49001, 0.004, 0.004)  # RSI at its own rate
+    assert RsiConfig(cycle_s=0.012).period_s == 0.012 and RsiConfig(period_s=None, cycle_s=0.012).period_s == 0.012
+    assert RsiConfig(period_s=0.028).period_s == 0.028  # the thesis' loop rate, spread over the cycles
+
+
+@pytest.mark.parametrize("env, cycle, period", [
+    ({}, 0.004, 0.004),
+    ({"GRINDFORCE_CELL__ROBOT__CYCLE_S": "0.012"}, 0.012, 0.012),
+    ({"GRINDFORCE_CELL__ROBOT__CYCLE_S": "0.012", "GRINDFORCE_CELL__ROBOT__PERIOD_S": "0.036"}, 0.012, 0.036),
+])
+def test_the_rsi_period_is_the_cycle_unless_set(monkeypatch, env, cycle, period):
+    """From the environment too: the cycle's text becomes the Literal's number, the period follows the cycle."""
+    monkeypatch.setenv("GRINDFORCE_CELL__KIND", "rsi_netft")
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    from grindforce.settings import load_settings
+
+    cell = load_settings().cell
+    robot = cell.cell_config().robot
+    assert (robot.cycle_s, robot.period_s, cell.period_s) == (cycle, period, period)
+
+
+def test_an_rsi_cycle_that_is_no_number_names_the_field(monkeypatch):
+    monkeypatch.setenv("GRINDFORCE_CELL__KIND", "rsi_netft")
+    monkeypatch.setenv("GRINDFORCE_CELL__ROBOT__CYCLE_S", "fast")
+    from grindforce.settings import load_settings
+
+    with pytest.raises(ValidationError, match="cycle_s"):
+        load_settings()
 
 
 def test_environment_variables_select_and_configure_the_cell(monkeypatch):

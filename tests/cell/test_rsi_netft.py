@@ -1,6 +1,11 @@
 """KUKA RSI + ATI Net F/T against their emulator (a separate process, UDP on loopback), through the loop's runner.
 
-RSI at 4 ms: a 28 ms tick spans 7 RSI cycles; the responder spreads each
+The console's and the emulator's default is RSI at its own rate (a tick every RSI cycle:
+test_rsi_at_its_own_rate_...). Most passes here name the thesis' 28 ms loop (``SPREAD``: the
+helpers :func:`start` and :func:`config` pass it unless a test gives a period), which the
+responder must keep doing right, and whose timing the tolerances below are derived for.
+
+RSI at 4 ms with a 28 ms loop: a 28 ms tick spans 7 RSI cycles; the responder spreads each
 tick's correction over the 6 cycles before the next tick, and the emulator's
 plant delay is 4 ticks = 28 cycles, so at the ticks the emulated cell is the
 pure simulator's plant (RKorr carries 6 decimals of mm, Net F/T 1e6 counts/N).
@@ -37,19 +42,30 @@ class Link:
         self.robot_port = emu.ready["rsi_source_port"]
 
 
-def start(emulator, spec_file, spec, *extra):
+SPREAD = 0.028
+"""The loop's tick unless a test gives one: the thesis' 28 ms, each tick's correction spread over its RSI cycles."""
+
+OWN_RATE = None
+"""``period=OWN_RATE``: give the emulator and the cell no period at all, their default (a tick every RSI cycle)."""
+
+
+def start(emulator, spec_file, spec, *extra, period=SPREAD):
     rsi_port, netft_port = free_udp_ports(2)
+    if period is not None and "--period" not in extra:
+        extra = (*extra, "--period", str(period))
     emu = emulator("rsi", "--spec", spec_file(spec), "--console", f"127.0.0.1:{rsi_port}",
                    "--netft-port", str(netft_port), *extra)
     return emu, Link(emu, rsi_port, netft_port)
 
 
-def config(link, robot=None, sensor=None, tolerant=True):
-    """The cell's settings: the emulator's addresses (robot_port: its source port), loose limits if ``tolerant``."""
+def config(link, robot=None, sensor=None, tolerant=True, period=SPREAD):
+    """The cell's settings: the emulator's addresses (robot_port: its source port), loose limits if ``tolerant``,
+    the loop's tick ``period`` (None: the default, RSI at its own rate) unless ``robot`` names one."""
     return {
         "kind": "rsi_netft",
         "robot": {"listen_host": "127.0.0.1", "listen_port": link.rsi_port, "robot_host": "127.0.0.1",
                   "robot_port": link.robot_port, "start_timeout_s": 5, "depart_timeout_s": 1.5,
+                  **({} if period is None else {"period_s": period}),
                   **(ROBOT if tolerant else {}), **(robot or {})},
         "sensor": {"host": "127.0.0.1", "port": link.netft_port, **(SENSOR if tolerant else {}), **(sensor or {})},
     }
@@ -259,13 +275,15 @@ def test_a_12_ms_rsi_cycle_tracks_the_simulator(emulator, spec_file):
     assert summary["korr"] == pytest.approx(p.force_control("u")[-1], abs=1e-5)
 
 
-@pytest.mark.parametrize("cycle", [0.004, 0.012])
-def test_rsi_at_its_own_rate_the_law_runs_every_cycle_and_passes_complete(emulator, spec_file, cycle):
-    """period_s = cycle_s: every RSI cycle is a tick of the law (nothing spread); the emulator's robot has its
-    4 cycles of delay; the pass completes with no trip and tracks simulate at the cycle's period."""
+@pytest.mark.parametrize("cycle, named", [(0.004, False), (0.012, False), (0.004, True)])
+def test_rsi_at_its_own_rate_the_law_runs_every_cycle_and_passes_complete(emulator, spec_file, cycle, named):
+    """The default (no period given; or period_s = cycle_s named): every RSI cycle is a tick of the law (nothing
+    spread); the emulator's robot has its 4 cycles of delay; the pass completes with no trip and tracks simulate
+    at the cycle's period."""
     spec = thesis_like_spec(150, profile={"offset": 0.0})  # 4.2 s from 0 N: no first step beyond a cycle's limit
-    emu, link = start(emulator, spec_file, spec, "--cycle", str(cycle), "--period", str(cycle))
-    p = Pass(config(link, robot={"cycle_s": cycle, "period_s": cycle}), spec)
+    period = cycle if named else OWN_RATE
+    emu, link = start(emulator, spec_file, spec, "--cycle", str(cycle), period=period)
+    p = Pass(config(link, robot={"cycle_s": cycle}, period=period), spec)
     summary = emu.finish()
     assert p.state == "COMPLETE" and p.fault is None, (p.fault, summary, p.cell.health())
     never_misanswered(summary)
@@ -280,3 +298,19 @@ def test_rsi_at_its_own_rate_the_law_runs_every_cycle_and_passes_complete(emulat
     assert p.cell.health().detail["ticks"] == y.size + 1  # every cycle a tick, and the NOALTER tick
     assert summary["korr"] == pytest.approx(p.force_control("u")[-1], abs=1e-5)  # each reply: the whole step
     assert p.retracted() and p.cell.in_contact() is False
+
+
+def test_at_its_own_rate_a_direct_start_beyond_a_cycles_step_is_refused_before_the_robot_moves(emulator, spec_file):
+    """The thesis' direct start from 5 N: the law's first command is the whole initial deflection (about 4 mm), which
+    at RSI's own rate would go in one 4 ms cycle (1 m/s). It is refused, the message says what to do instead, the
+    robot never moved and retracts; the same pass with a contact search lands softly (test_contact_search_...)."""
+    spec = thesis_like_spec(30)
+    emu, link = start(emulator, spec_file, spec, period=OWN_RATE)
+    p = Pass(config(link, period=OWN_RATE), spec)
+    summary = emu.finish()
+    never_misanswered(summary)
+    assert p.state == "FAULTED" and p.fault["tick"] == 0, p.fault
+    assert "above max_cycle_step_mm = 2.5: refused" in p.fault["message"]
+    assert "limits.contact_uncertainty" in p.fault["message"] and "robot.period_s" in p.fault["message"]
+    assert summary["korr"] == 0.0  # no correction ever reached the robot
+    assert p.retracted()

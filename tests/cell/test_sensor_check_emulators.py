@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from .hil_harness import TOLERANT_LIMITS, Pass, thesis_like_spec
-from .test_rsi_netft import config as rsi_config, start as rsi_start
+from .test_rsi_netft import OWN_RATE, SPREAD, config as rsi_config, start as rsi_start
 from .test_valii_astek import config as valii_config
 
 
@@ -25,10 +25,12 @@ def test_the_valii_astek_cell_is_checked_before_the_pass(emulator, spec_file):
     assert check["noise_limit"] == pytest.approx(0.6)
 
 
-def test_the_rsi_netft_cell_is_checked_before_the_pass(emulator, spec_file):
-    spec = thesis_like_spec(30)
-    emu, link = rsi_start(emulator, spec_file, spec)
-    p = Pass(rsi_config(link), spec)
+@pytest.mark.parametrize("period", [OWN_RATE, SPREAD])
+def test_the_rsi_netft_cell_is_checked_before_the_pass(emulator, spec_file, period):
+    # at RSI's own rate a direct start takes the first deflection in one cycle: the profile starts at 0 N
+    spec = thesis_like_spec(30, profile={"offset": 0.0}) if period is OWN_RATE else thesis_like_spec(30)
+    emu, link = rsi_start(emulator, spec_file, spec, period=period)
+    p = Pass(rsi_config(link, period=period), spec)
     emu.finish()
     check = check_of(p)
     assert check["ok"] is True and check["samples"] == 16 and check["distinct_sequences"] > 1

@@ -172,3 +172,47 @@ def test_a_law_beyond_any_float_trips_non_finite_and_its_figures_are_json():
     out = dry.to_dict()
     json.dumps(out, allow_nan=False)
     assert out["stability"]["linearised_radius"] is None
+
+
+def test_at_the_cells_period_the_exact_model_is_the_simulation_of_the_pass_at_4_ms():
+    """Issue 15: the dry run runs at the cell's period (here 4 ms): with the model exact it is simulate's loop at
+    4 ms tick for tick, its metrics over the same samples, its time axis in 4 ms steps."""
+    spec = spec_on({"compliance": {"preset": "thesis-a0.012-b0.2"}}, model={"preset": "thesis-a0.011-b0.17"},
+                   period_s=0.004)
+    c = preset("thesis-a0.012-b0.2")
+    # the plant's 4-tick robot counts ticks of the cell: 16 ms at 4 ms
+    model = IdentifiedModel(a=c.a, b=c.b, robot_delay_s=4 * 0.004, noise_std=0.0, period_s=0.004)
+    dry = dry_run(spec, model)
+    sim = simulate(spec)
+    assert dry.ticks == sim.y.size == round(SINE["ticks"] * 0.028 / 0.004)
+    assert_allclose(dry.y, sim.y, rtol=0, atol=1e-12)
+    assert_allclose(dry.u, sim.u, rtol=0, atol=1e-12)
+    expected = tracking_metrics(sim.t, sim.r, sim.y, spec.delay, force_cap=spec.force_cap, true_force=sim.force,
+                                period=0.004)
+    assert dry.metrics == pytest.approx(expected)
+    assert dry.to_dict()["traces"]["t"][1] == pytest.approx(0.004)
+
+
+def test_a_model_at_another_period_than_the_pass_is_refused():
+    spec = spec_on({"preset": "thesis-ideal"}, period_s=0.004)
+    c = preset("thesis-a0.011-b0.17")
+    with pytest.raises(ValueError, match="period_s: the identified model is at 28 ms, the pass at 4 ms"):
+        dry_run(spec, IdentifiedModel(a=c.a, b=c.b, noise_std=0.0))
+    with pytest.raises(ValueError, match="model.period_s"):
+        IdentifiedModel.from_dict({"a": c.a, "b": c.b, "period_s": 0.0001})
+
+
+def test_the_measured_cell_identified_at_4_ms_predicts_its_4_ms_pass():
+    """The console's two experiments at 4 ms (the cell's period) and the dry run at 4 ms: the response's taps are
+    fitted at 4 ms (a 28 ms model would be 7 times too slow), the predicted RMS within 20 % of the cell's."""
+    plant = PlantSpec(preset="measured-cell")
+    model = identify_simulated(plant, period=0.004)
+    assert model.period_s == 0.004
+    truth = plant.build("product", 0.004)
+    f = np.array([0.28, 1.12, 4.46])
+    assert_allclose(np.abs(model.plant_config().frequency_response(f)), np.abs(truth.frequency_response(f)), atol=0.05)
+    spec = RunSpec.model_validate({"plant": plant.model_dump(), "law": LAW, "period_s": 0.004,
+                                   "profile": {"kind": "sinusoid", "amplitude": 10.0, "offset": 0.0,
+                                               "frequency": 0.13951, "ticks": 400}})
+    predicted = dry_run(spec, model).metrics["rms_error"]
+    assert predicted == pytest.approx(simulate(spec).metrics["rms_error"], rel=0.2)

@@ -127,5 +127,13 @@ def test_tune_from_the_identification_outputs(tmp_path, capsys):
     assert t["cell"]["source"] == {"delay": "frequency response fit", "compliance": "compliance fit"}
     assert t["cell"]["robot_delay_s"] == pytest.approx(0.1, abs=0.005) and t["delay"] == 5
     assert t["score"] <= t["default_score"] and t["default"]["gain"] == 0.14
+    # the same cell ticking every 4 ms (RSI at its own rate): the scenarios at 4 ms, n = 25 ticks + the interface's
+    code, out, _ = _run(capsys, "tune", "--frf", str(outs["frf"]), "--compliance", str(outs["compliance"]),
+                        "--law", '{"kind": "nonlinear", "gain": 0.14}', "--period", "0.004")
+    assert code == 0
+    fast = json.loads(out)
+    assert fast["cell"]["period_s"] == 0.004 and fast["delay"] == 26 and fast["score"] <= fast["default_score"]
+    code, _, err = _run(capsys, "tune", "--period", "0.0001")
+    assert code == 2 and "--period" in err
     code, _, err = _run(capsys, "tune", "--law", '{"kind": "pi", "gain": -1}')
     assert code != 0 and "gain" in err

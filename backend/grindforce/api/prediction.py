@@ -10,7 +10,6 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from ..control import units
 from ..control.dryrun import DEFAULT_NOISE, IdentifiedModel, dry_run, identified_model, plan_for_pass
 from ..control.measured import sensor_filter
 from ..control.precheck import Check
@@ -26,8 +25,10 @@ MAX_POINTS = 4096
 
 
 def identified_cell_model(session, settings, limits: SafetyLimits) -> IdentifiedModel:
-    """The cell as identified: the latest sysid fits, the cell's nominal plant and sensor where there are none."""
-    nominal = cell_plant(settings).build("product")
+    """The cell as identified, at the cell's period: the latest sysid fits, the cell's nominal plant and sensor
+    where there are none."""
+    period = settings.cell.period_s
+    nominal = cell_plant(settings).build("product", period)
     simulated = settings.cell.kind == "simulated"
     source: dict[str, Any] = {}
     frf = latest_frf(session)
@@ -49,12 +50,12 @@ def identified_cell_model(session, settings, limits: SafetyLimits) -> Identified
         source["sensor"] = "the simulated cell's sensor"
     else:
         hz = (settings.cell.sensor or {}).get("filter_hz", 60) if settings.cell.kind == "valii_astek" else None
-        lag = sensor_filter(int(hz)) if hz else None
+        lag = sensor_filter(int(hz), period) if hz else None
         resolution, counts = 0.0, settings.cell.kind == "valii_astek"
         source["sensor"] = f"the Astek filter at {hz} Hz" if hz else "no sensor lag known"
     return identified_model(frf=frf[1] if frf else None, compliance=comp[1] if comp else None, nominal=nominal,
                             sensor_filter=lag, noise_std=noise, sensor_resolution=resolution, quantize_counts=counts,
-                            source=source)
+                            source=source, period=period)
 
 
 def _decimate(traces: dict[str, list], ticks: int) -> tuple[dict[str, list], int]:
@@ -65,17 +66,23 @@ def _decimate(traces: dict[str, list], ticks: int) -> tuple[dict[str, list], int
 
 
 def predict(session, spec: RunSpec, limits: SafetyLimits, settings) -> dict:
-    """The dry run of ``spec`` (product units) on this cell's identified model under ``limits``, JSON-ready."""
+    """The dry run of ``spec`` (product units) on this cell's identified model under ``limits``, JSON-ready.
+
+    At the cell's period (the spec's profile and delay in seconds become its ticks), as the worker runs it."""
+    spec = spec.at_period(settings.cell.period_s)
     if spec.ticks > MAX_TICKS:
         return {"ok": None, "ticks": spec.ticks, "summary": f"not predicted: {spec.ticks} ticks is longer than the "
                                                            f"dry run's {MAX_TICKS}", "traces": None}
     model = identified_cell_model(session, settings, limits)
     # with contact_uncertainty > 0 the contact search and landing are predicted too, on the nominal surface;
     # their settle waits what the cell's retract takes (the simulated cell is the spec's plant; a hardware driver 0)
-    retract = spec.to_product().plant.build("product").retract_ticks() if settings.cell.kind == "simulated" else 0
-    plan, _ = plan_for_pass(spec, limits, retract)
+    period = model.period_s
+    retract = (spec.to_product().plant.build("product", period).retract_ticks() if settings.cell.kind == "simulated"
+               else 0)
+    plan, _ = plan_for_pass(spec, limits, retract, period)
     started = time.perf_counter()
-    result = dry_run(spec, model, safety=SafetySupervisor(limits), force_cap=limits.force_cap,
+    result = dry_run(spec.at_period(period), model, safety=SafetySupervisor(limits, period),
+                     force_cap=limits.force_cap,
                      contact_force=limits.contact_threshold, contact=plan)
     result.elapsed_s = time.perf_counter() - started
     out = result.to_dict()
@@ -83,7 +90,7 @@ def predict(session, spec: RunSpec, limits: SafetyLimits, settings) -> dict:
     if out.get("contact") and out["contact"].get("traces"):
         c = out["contact"]
         c["traces"], c["stride"] = _decimate(c["traces"], len(c["traces"]["k"]))
-    out["period_s"] = units.SAMPLE_PERIOD
+    out["period_s"] = period
     return out
 
 

@@ -91,9 +91,10 @@ class RsiConfig(_CorrectionLimits):
                     "retract is given up as unconfirmable after the robot has been silent this many cycles")
     cycle_s: Literal[0.004, 0.012] = Field(0.004, description="RSI cycle, s")
     period_s: float = Field(
-        units.SAMPLE_PERIOD, gt=0, le=1,
-        description="force-loop tick, s (28 ms: each tick's correction is spread over its RSI cycles); equal to "
-                    "cycle_s, RSI at its own rate: the law runs every RSI cycle, nothing is spread")
+        0.004, gt=0, le=1,
+        description="force-loop tick, s; left out: cycle_s, RSI at its own rate (the law runs every RSI cycle, each "
+                    "reply the whole step); longer (28 ms, VAL-II's tick): each tick's correction is spread over its "
+                    "RSI cycles")
     max_cycle_step_mm: float = Field(2.5, gt=0, le=100, description="largest correction in one RSI cycle, mm")
     max_late_in_row: int = Field(
         25, ge=0, le=100_000,
@@ -120,6 +121,26 @@ class RsiConfig(_CorrectionLimits):
                     "interpreter before the responder gets it (Python's default 5 ms exceeds a 4 ms RSI cycle); "
                     "None leaves it alone",
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _own_rate_by_default(cls, data):
+        """The period belongs to the cell: without a period_s (or with None) the loop ticks every RSI cycle.
+
+        cycle_s from the environment (``GRINDFORCE_CELL__ROBOT__CYCLE_S=0.012``) is text; a Literal of floats
+        takes no text, so it becomes a number here (text that is no number is left for the field to refuse).
+        """
+        if not isinstance(data, dict):
+            return data
+        data = dict(data)
+        if isinstance(data.get("cycle_s"), str):
+            try:
+                data["cycle_s"] = float(data["cycle_s"])
+            except ValueError:
+                pass
+        if data.get("period_s") is None:
+            data["period_s"] = data.get("cycle_s", cls.model_fields["cycle_s"].default)
+        return data
 
     @model_validator(mode="after")
     def _whole_ms(self):

@@ -1,15 +1,16 @@
 """The console's end of KUKA RSI: a responder thread that answers every RSI cycle, and the loop's tick clock.
 
 The robot sends ``<Rob>`` every RSI cycle (4 or 12 ms) and must get a ``<Sen>``
-echoing its IPOC before the next one. The force loop runs at 28 ms, so a
-thread (:class:`RsiResponder`) answers every cycle while the loop thread sleeps
-in :meth:`RsiResponder.wait_tick`. Ticks are on the robot's time base: tick k
-is the first ``<Rob>`` whose IPOC (ms) is at least ``IPOC_0 + k * 28`` (every
-7th cycle at 4 ms), posted after that cycle's reply has gone out.
+echoing its IPOC before the next one. A thread (:class:`RsiResponder`) answers
+every cycle while the loop thread sleeps in :meth:`RsiResponder.wait_tick`.
+Ticks are on the robot's time base: tick k is the first ``<Rob>`` whose IPOC
+(ms) is at least ``IPOC_0 + k * period`` (``period_s``), posted after that
+cycle's reply has gone out.
 
-**RSI at its own rate**: with ``period_s == cycle_s`` (4 or 12 ms) every cycle is a tick, the
-law runs every RSI cycle and each reply carries the whole step to the last target (nothing is
-spread; tick k + 1's reply applies the correction computed from tick k's sample).
+**RSI at its own rate** (the default: ``period_s`` left out is ``cycle_s``): every cycle is a
+tick, the law runs every RSI cycle and each reply carries the whole step to the last target
+(nothing is spread; tick k + 1's reply applies the correction computed from tick k's sample).
+A longer ``period_s`` (28 ms, VAL-II's tick: every 7th cycle at 4 ms) keeps the thesis' loop rate.
 
 Corrections are relative (RKorr is this cycle's increment, tool frame). With a longer tick
 (28 ms, VAL-II's) the tick's absolute target u is spread over the cycles before the next tick:
@@ -409,8 +410,14 @@ class RsiResponder:
             cycles = max(1, math.ceil(self.period_ms / self.cycle_ms) - 1)
             per_cycle = abs(u - self.last.corr[2]) / cycles
             if per_cycle > cfg.max_cycle_step_mm:
+                hint = ""
+                if cycles == 1 and abs(self.last.corr[2]) < 1e-9:
+                    # a direct start: the law's first command is the whole initial deflection, in one cycle
+                    hint = (" (at RSI's own rate the first command's whole deflection goes in one cycle: start "
+                            "with a contact search, limits.contact_uncertainty > 0, which lands softly, or set "
+                            "robot.period_s to 0.028 to spread each tick over its cycles)")
                 raise CellError(f"RSI: correction {u:.4f} mm needs {per_cycle:.4f} mm per cycle over {cycles} "
-                                f"cycle(s), above max_cycle_step_mm = {cfg.max_cycle_step_mm}: refused")
+                                f"cycle(s), above max_cycle_step_mm = {cfg.max_cycle_step_mm}: refused{hint}")
             self._target, self._plan_end = u, plan_end
 
     def depart(self) -> None:

@@ -60,14 +60,19 @@ def run(args) -> int:
     else:
         from ..sysid.cell_model import identify_simulated
 
-        model = identify_simulated(spec.plant, force_cap=limits.force_cap)
+        model = identify_simulated(spec.plant, force_cap=limits.force_cap, period=spec.period)
     if not (math.isfinite(args.surface_offset) and abs(args.surface_offset) <= 100):
         raise CliError(f"--surface-offset {args.surface_offset:g}: give -100 to 100 mm")
     # the contact search's settle waits for what the simulated cell's retract takes (the spec's plant)
-    plan, _ = plan_for_pass(spec, limits, spec.plant.build("product").retract_ticks())
+    # at the spec's period_s (none: 28 ms), which a model given with --model must have been identified at
+    plan, _ = plan_for_pass(spec, limits, spec.plant.build("product", spec.period).retract_ticks(), spec.period)
     started = time.perf_counter()
-    dry = dry_run(spec, model, safety=SafetySupervisor(limits), force_cap=limits.force_cap, seed=args.seed,
-                  contact_force=limits.contact_threshold, contact=plan, surface_offset=args.surface_offset)
+    try:
+        dry = dry_run(spec, model, safety=SafetySupervisor(limits, spec.period), force_cap=limits.force_cap,
+                      seed=args.seed, contact_force=limits.contact_threshold, contact=plan,
+                      surface_offset=args.surface_offset)
+    except ValueError as exc:
+        raise CliError(f"{args.model or args.spec}: {exc}") from None
     dry.elapsed_s = time.perf_counter() - started
     wrote = []
     if args.csv:

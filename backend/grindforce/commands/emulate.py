@@ -42,8 +42,9 @@ def register(sub):
                    help="where the console's RSI responder listens (GRINDFORCE_CELL__ROBOT__LISTEN_PORT)")
     r.add_argument("--cycle", type=float, choices=[0.004, 0.012], default=0.004, help="RSI cycle, s (default 0.004)")
     r.add_argument("--period", type=float, default=None,
-                   help="the console's force-loop tick, s (GRINDFORCE_CELL__ROBOT__PERIOD_S; default 0.028): the spec's "
-                        "plant delay counts its ticks; --period equal to --cycle: the law runs every RSI cycle")
+                   help="the console's force-loop tick, s (GRINDFORCE_CELL__ROBOT__PERIOD_S; default: the cycle, RSI "
+                        "at its own rate, as the console's default): the spec's plant delay counts its ticks; 0.028: "
+                        "a 28 ms loop whose corrections the console spreads over the cycles")
     r.add_argument("--netft-port", type=int, default=0, help="Net F/T UDP port (default: any free port, printed)")
     r.add_argument("--path-cycles", type=int, default=1_000_000, help="RSI cycles from PSTART to PFINISH")
     r.add_argument("--rsi-timeout", type=int, default=100,
@@ -135,12 +136,11 @@ def _address(text: str) -> tuple[str, int]:
 
 
 def run_rsi(args) -> int:
-    from ..control import units
     from ..emulators import PlantDriver
     from ..emulators.rsi_netft import FAULTS, RsiNetftEmulator
 
     try:
-        period = units.SAMPLE_PERIOD if args.period is None else args.period
+        period = args.cycle if args.period is None else args.period
         if not period >= args.cycle:
             raise ValueError(f"--period {period} must be at least one RSI cycle ({args.cycle} s)")
         plant = PlantDriver.from_spec(_spec(args), args.cycle, period / args.cycle,

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -89,6 +90,9 @@ def _register_tune(s):
                    help='the law to start from, product units (default {"kind": "nonlinear"})')
     t.add_argument("--force", type=float, default=20.0, help="operating force of the scenarios, N (default 20)")
     t.add_argument("--parameters", nargs="+", metavar="NAME", help="tune only these parameters (default all)")
+    t.add_argument("--period", type=float, default=0.028,
+                   help="the cell's tick, s (default 0.028; 0.004 for RSI at its own rate): the scenarios run at it "
+                        "and the law's n counts its ticks")
     t.set_defaults(func=run_tune)
 
 
@@ -113,7 +117,9 @@ def run_tune(args) -> int:
     except ValidationError as exc:
         raise CliError(f"--law: {format_validation_error(exc)}") from None
     nominal_c = preset("thesis-a0.011-b0.17")
-    nominal = IdentifiedCell(robot_delay_s=0.112, a=nominal_c.a, b=nominal_c.b,
+    if not (math.isfinite(args.period) and 0.002 <= args.period <= 1.0):
+        raise CliError(f"--period {args.period:g}: give 0.002 to 1 s")
+    nominal = IdentifiedCell(robot_delay_s=0.112, a=nominal_c.a, b=nominal_c.b, period_s=args.period,
                              source={"delay": "default 0.112 s", "compliance": "default thesis-a0.011-b0.17"})
     try:
         cell = cell_from_analyses(read(args.frf), read(args.compliance), nominal)

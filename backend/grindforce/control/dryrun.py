@@ -75,6 +75,8 @@ class IdentifiedModel:
         hysteresis: Relative force gap between loading and unloading (the compliance fit's beta).
         quantize_counts: Commands are whole counts (VAL-II's ALTER).
         source: Where each part came from (experiment ids, settings, or "nominal").
+        period_s: The tick the taps, the sensor filter and ``loop_delay_ticks`` are at, s (the cell's period:
+            a dry run simulates a pass at this period only).
     """
 
     a: float
@@ -87,14 +89,15 @@ class IdentifiedModel:
     hysteresis: float = 0.0
     quantize_counts: bool = False
     source: dict = field(default_factory=dict)
+    period_s: float = units.SAMPLE_PERIOD
 
     def plant_config(self, seed: int | None = DRY_RUN_SEED) -> PlantConfig:
-        """The identified cell as a simulated plant."""
+        """The identified cell as a simulated plant (at its ``period_s``)."""
         return PlantConfig(
-            compliance=ExponentialCompliance(self.a, self.b), robot_delay=self.robot_delay_s / units.SAMPLE_PERIOD,
+            compliance=ExponentialCompliance(self.a, self.b), robot_delay=self.robot_delay_s / self.period_s,
             response_taps=None if self.response_taps is None else tuple(float(x) for x in self.response_taps),
             sensor_filter=self.sensor_filter, noise_std=self.noise_std, sensor_resolution=self.sensor_resolution,
-            hysteresis=self.hysteresis, quantize_counts=self.quantize_counts, seed=seed)
+            hysteresis=self.hysteresis, quantize_counts=self.quantize_counts, seed=seed, period=self.period_s)
 
     def loop_delay_ticks(self) -> float:
         """Ticks from a sample to the command computed from it taking (half) effect: the response's
@@ -119,7 +122,7 @@ class IdentifiedModel:
         for name in ("a", "b"):
             if name not in kw:
                 raise ValueError(f"model.{name}: missing")
-        for name in ("a", "b", "robot_delay_s", "noise_std", "sensor_resolution", "hysteresis"):
+        for name in ("a", "b", "robot_delay_s", "noise_std", "sensor_resolution", "hysteresis", "period_s"):
             if name in kw:
                 v = kw[name]
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
@@ -127,6 +130,8 @@ class IdentifiedModel:
                 kw[name] = float(v)
         if not (kw["a"] > 0 and kw["b"] > 0):
             raise ValueError("model.a, model.b: must be > 0")
+        if "period_s" in kw and not units.MIN_PERIOD <= kw["period_s"] <= 1.0:
+            raise ValueError(f"model.period_s: must be within {units.MIN_PERIOD} to 1 s, got {kw['period_s']!r}")
         if kw.get("hysteresis", 0.0) >= 1:
             raise ValueError("model.hysteresis: must be < 1")
         if kw.get("response_taps") is not None:
@@ -297,6 +302,9 @@ def dry_run(spec: RunSpec, model: IdentifiedModel, *, safety: SafetyChecks | Non
             the simulated cell's ``surface_offset``: 0 predicts the pass on the planned surface.
     """
     p = spec.to_product()
+    if not math.isclose(p.period, model.period_s, rel_tol=1e-9):
+        raise ValueError(f"period_s: the identified model is at {model.period_s * 1e3:g} ms, the pass at "
+                         f"{p.period * 1e3:g} ms (build the model at the cell's period)")
     _, controller, r, d = build(p)
     cfg = model.plant_config(seed)
     plant = Plant(cfg)
@@ -347,13 +355,13 @@ def dry_run(spec: RunSpec, model: IdentifiedModel, *, safety: SafetyChecks | Non
         u[k] = uk
         u_prev = uk
     du = np.diff(u, prepend=u_last if contact_out is not None and sigma else 0.0)
-    t = np.arange(ticks) * units.SAMPLE_PERIOD
+    t = np.arange(ticks) * p.period
     cap = p.force_cap if force_cap is None else float(force_cap)
-    stepp = p.profile if isinstance(p.profile, Step) and p.profile.step_tick() < run else None
+    stepp = p.profile if isinstance(p.profile, Step) and p.profile.step_tick(p.period) < run else None
     metrics: dict = {}
     if run > p.delay:
         metrics = tracking_metrics(t[:run], r[:run], y[:run], p.delay, stepp, force_cap=cap,
-                                   true_force=force[:run])
+                                   true_force=force[:run], period=p.period)
     touched = np.flatnonzero(force[:run] > 0.0)
     lost = np.zeros(0, dtype=int)
     if touched.size:
@@ -445,7 +453,7 @@ def _search_and_land(plan: ContactPlan, p: RunSpec, r0: float, plant: Plant, d0:
         lost = int(np.count_nonzero(after & (dfl <= 0.0)))
     info.update(outcome=None if outcome is None else outcome.status, approach_ticks=j,
                 landing_peak_force=float(f.max()) if f.size else None, lost_after_contact_ticks=lost,
-                traces={"k": ks, "t": [k * units.SAMPLE_PERIOD for k in ks], "y": ys, "force": fs, "u": us})
+                traces={"k": ks, "t": [k * p.period for k in ks], "y": ys, "force": fs, "u": us})
     sigma = outcome.sigma if outcome is not None and outcome.status == "landed" else 0.0
     return trip, sigma, u_prev, info, j
 
@@ -467,30 +475,37 @@ def nominal_response_taps(plant: PlantConfig, n_taps: int = RESPONSE_TAPS) -> tu
 def identified_model(*, frf: dict | None, compliance: dict | None, nominal: PlantConfig | None,
                      sensor_filter: Filter | None = None, noise_std: float | None = None,
                      sensor_resolution: float = 0.0, quantize_counts: bool = False,
-                     source: dict | None = None) -> IdentifiedModel:
+                     source: dict | None = None, period: float = units.SAMPLE_PERIOD) -> IdentifiedModel:
     """An :class:`IdentifiedModel` from stored sysid results, the cell's nominal plant filling the gaps.
 
     Args:
         frf: A frequency-response experiment's stored result (``{"analysis": ...}``), or None.
         compliance: ``{"a", "b"}`` (product) of a compliance fit, with an optional ``hysteresis``
             (relative), or None.
-        nominal: The cell's nominal plant (its delay and compliance where nothing was identified);
-            None: the thesis' 4-tick robot and default model.
-        sensor_filter, noise_std, sensor_resolution, quantize_counts: The sensor and command path.
+        nominal: The cell's nominal plant (its delay and compliance where nothing was identified), built at
+            ``period``; None: the thesis' 4-tick robot and default model.
+        sensor_filter, noise_std, sensor_resolution, quantize_counts: The sensor and command path (the
+            filter at ``period``).
         source: Where frf and compliance came from (labels merged into the model's ``source``).
+        period: The cell's tick, s: the response's taps are fitted to the measured frequency response (in Hz,
+            whatever period it was measured at) at this tick, as many as cover RESPONSE_TAPS ticks of 28 ms
+            (at most 256).
     """
     from .laws.extended import response_from_sysid
 
     src = dict(source or {})
     taps = None
-    delay_s = (nominal.robot_delay if nominal is not None else 4.0) * units.SAMPLE_PERIOD
+    period = float(period)
+    # the same span in seconds at a shorter tick, within the plant's 256 taps (1.02 s at 4 ms)
+    n_taps = min(256, max(RESPONSE_TAPS, round(RESPONSE_TAPS * units.SAMPLE_PERIOD / period)))
+    delay_s = (nominal.robot_delay if nominal is not None else 4.0 * units.SAMPLE_PERIOD / period) * period
     if frf is not None:
-        resp = response_from_sysid(frf, n_taps=RESPONSE_TAPS)
+        resp = response_from_sysid(frf, period=period, n_taps=n_taps)
         if resp["response_taps"] is not None:
             taps = tuple(resp["response_taps"])
         delay_s = float(resp["response_delay_s"] or 0.0)
     elif nominal is not None:
-        taps = nominal_response_taps(nominal)
+        taps = nominal_response_taps(nominal, n_taps)
         src.setdefault("response", "the cell's nominal response")
     else:
         src.setdefault("response", "the thesis' 4-tick robot")
@@ -506,7 +521,7 @@ def identified_model(*, frf: dict | None, compliance: dict | None, nominal: Plan
     noise = DEFAULT_NOISE if noise_std is None else float(noise_std)
     return IdentifiedModel(a=a, b=b, robot_delay_s=delay_s, response_taps=taps, sensor_filter=sensor_filter,
                            noise_std=noise, sensor_resolution=float(sensor_resolution), hysteresis=hyst,
-                           quantize_counts=bool(quantize_counts), source=src)
+                           quantize_counts=bool(quantize_counts), source=src, period_s=period)
 
 
 __all__ = ["IdentifiedModel", "DryRun", "dry_run", "identified_model", "stability_position",

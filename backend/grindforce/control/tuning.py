@@ -49,11 +49,13 @@ class IdentifiedCell:
     source: dict = field(default_factory=dict)
     noise_std: float = 0.2
     """N: sensor noise of the scenarios (the thesis' 2 dN): a law tuned without it would be tuned for a cell that is not there."""
+    period_s: float = units.SAMPLE_PERIOD
+    """The cell's tick, s: the scenarios run at it and n counts its ticks (a law is tuned for the rate it runs at)."""
 
     @property
     def loop_delay(self) -> int:
-        """n, ticks: the robot's delay in whole ticks plus the interface tick (section 6.2)."""
-        return max(1, int(round(self.robot_delay_s / units.SAMPLE_PERIOD)) + 1)
+        """n, ticks of the cell: the robot's delay in whole ticks plus the interface tick (section 6.2)."""
+        return max(1, int(round(self.robot_delay_s / self.period_s)) + 1)
 
     def plant(self, **changes) -> dict:
         return {"compliance": {"a": self.a, "b": self.b}, "robot_delay_s": self.robot_delay_s,
@@ -66,7 +68,7 @@ def standard_scenarios(cell: IdentifiedCell, force: float = 20.0, ticks: int = S
     step = {"kind": "step", "initial": force / 2, "final": force, "step_time": ticks * units.SAMPLE_PERIOD / 3,
             "ticks": ticks}
     ramp = {"kind": "ramp", "grade": -5.0}
-    d_s = units.SAMPLE_PERIOD
+    d_s = cell.period_s  # a tick of the cell
     out = [
         {"name": "sine, ramp -5 %", "plant": cell.plant(), "profile": sine, "disturbance": ramp},
         {"name": "sine, flat", "plant": cell.plant(), "profile": sine, "disturbance": {"kind": "none"}},
@@ -187,7 +189,7 @@ class TuningResult:
                 "per_scenario": {k: [f(v) for v in vs] for k, vs in self.per_scenario.items()},
                 "candidates": self.candidates, "delay": self.delay,
                 "cell": {"robot_delay_s": self.cell.robot_delay_s, "a": self.cell.a, "b": self.cell.b,
-                         "source": self.cell.source}, "units": "product"}
+                         "source": self.cell.source, "period_s": self.cell.period_s}, "units": "product"}
 
 
 def scenario_scores(laws, cell: IdentifiedCell, *, force: float = 20.0, ticks: int = SCENARIO_TICKS,
@@ -204,7 +206,8 @@ def scenario_scores(laws, cell: IdentifiedCell, *, force: float = 20.0, ticks: i
     scenarios = standard_scenarios(cell, force, ticks)
     scores = np.zeros((len(scenarios), len(laws)))
     for s, sc in enumerate(scenarios):
-        specs = [RunSpec.model_validate({"units": "product", "delay": n, "force_cap": 1e4, "plant": sc["plant"],
+        specs = [RunSpec.model_validate({"units": "product", "period_s": cell.period_s, "delay": n,
+                                         "force_cap": 1e4, "plant": sc["plant"],
                                          "model": model, "law": c.model_dump(), "profile": sc["profile"],
                                          "disturbance": sc["disturbance"]}) for c in laws]
         with np.errstate(over="ignore", invalid="ignore"):
@@ -305,7 +308,8 @@ def cell_from_analyses(frf: dict | None, compliance: dict | None, nominal: Ident
         a, b, source["compliance"] = float(m["a"]), float(m["b"]), "compliance fit"
     if not (tau >= 0 and a > 0 and b > 0 and all(map(math.isfinite, (tau, a, b)))):
         raise ValueError(f"the identified cell is not usable: delay {tau} s, a {a}, b {b}")
-    return IdentifiedCell(robot_delay_s=tau, a=a, b=b, source=source, noise_std=nominal.noise_std)
+    return IdentifiedCell(robot_delay_s=tau, a=a, b=b, source=source, noise_std=nominal.noise_std,
+                          period_s=nominal.period_s)
 
 
 __all__ = ["IdentifiedCell", "standard_scenarios", "candidate_grid", "numeric_parameters", "parameter_values",

@@ -28,9 +28,9 @@ corrections applied, the path position still) until ``CMD_PATH``, from whose cyc
 on the path runs. The work's surface can lie ``surface_offset`` mm (the plant
 driver's) from the nominal one.
 
-The plant's delay is the spec's (ticks of 28 ms) in RSI cycles: 4 ticks = 28
-cycles at 4 ms, so at tick boundaries the emulated cell matches the pure
-simulator.
+The plant's delay is the spec's (ticks of the console's loop, ``--period``; by default the
+cycle, RSI at its own rate) in RSI cycles: with a 28 ms loop 4 ticks = 28 cycles at 4 ms, so at
+tick boundaries the emulated cell matches the pure simulator.
 
 Faults (``LINK:KIND@CYCLE[:COUNT]``, RSI cycles of the pass): robot
 ``silence`` (no <Rob>), ``late`` (replies ignored), ``malformed``, ``duplicate``

@@ -8,7 +8,8 @@ cap, and turns their results into an :class:`~grindforce.control.dryrun.Identifi
 server does with stored results (:func:`~grindforce.control.dryrun.identified_model`). The CLI's
 ``grindforce dryrun`` and ``bench/dryrun.py`` use it; the server reads the experiments it stored.
 The two study builders take the cell's period (None: 28 ms): the experiments sample at it, their
-``ticks`` stay ticks of 28 ms (the record's duration); the dry run's model is identified at 28 ms.
+``ticks`` stay ticks of 28 ms (the record's duration); the dry run's model is identified at the
+same period (:func:`identify_simulated`'s ``period``), as the server's is at its cell's.
 
 Pure numpy/scipy/pydantic.
 """
@@ -47,14 +48,17 @@ def compliance_study(plant: PlantSpec, force_cap: float = 45.0, ticks: int = 102
         "transition": 2 * cfg.hysteresis_width if cfg.hysteresis > 0 else 0.0})
 
 
-def identify_simulated(plant: PlantSpec, *, force_cap: float = 45.0, ticks: int = 1024) -> IdentifiedModel:
+def identify_simulated(plant: PlantSpec, *, force_cap: float = 45.0, ticks: int = 1024,
+                       period: float | None = None) -> IdentifiedModel:
     """The simulated cell ``plant`` as its identification sees it (the sensor's lag, noise and resolution and
-    the command counts are the cell's own settings, as on the server). At the dry run's 28 ms."""
-    frf = run_frf_study(frf_study(plant, ticks))
-    comp = run_compliance_study(compliance_study(plant, force_cap, ticks))
+    the command counts are the cell's own settings, as on the server), the cell ticking every ``period`` s
+    (None: 28 ms): the experiments and the model at that period."""
+    frf = run_frf_study(frf_study(plant, ticks, period=period))
+    comp = run_compliance_study(compliance_study(plant, force_cap, ticks, period=period))
     fit = comp.fits[comp.best]
     beta = fit.hysteresis.get("beta") if isinstance(fit.hysteresis, dict) else None
-    cfg = plant.build("product")
+    period = units.SAMPLE_PERIOD if period is None else float(period)
+    cfg = plant.build("product", period)
     return identified_model(
         frf={"analysis": frf.to_dict(records=False)},
         compliance={"a": comp.model.a, "b": comp.model.b, "hysteresis": beta}, nominal=cfg,
@@ -62,7 +66,7 @@ def identify_simulated(plant: PlantSpec, *, force_cap: float = 45.0, ticks: int 
         quantize_counts=cfg.quantize_counts,
         source={"response": "frf study (simulated, 1024 ticks)" if ticks == 1024 else f"frf study ({ticks} ticks)",
                 "compliance": "compliance study (simulated)", "noise": "the plant's noise_std",
-                "sensor": "the plant's sensor"})
+                "sensor": "the plant's sensor"}, period=period)
 
 
 __all__ = ["identify_simulated", "frf_study", "compliance_study"]

@@ -160,7 +160,7 @@ def identified_cell(session, experiment_id: int, settings) -> IdentifiedCell:
     else:
         a, b = nominal.compliance.a, nominal.compliance.b
         source["compliance"] = "the cell's nominal plant"
-    return IdentifiedCell(robot_delay_s=tau, a=a, b=b, source=source)
+    return IdentifiedCell(robot_delay_s=tau, a=a, b=b, source=source, period_s=float(settings.cell.period_s))
 
 
 @router.post("/api/sysid/experiments/{experiment_id}/tune", name="sysid.tune", tags=["system identification"],
