@@ -54,6 +54,9 @@ def pct(x, q):
 
 
 async def client(port, token, stop: asyncio.Event, latencies: list, run_id: str, period: float = T):
+    """One websocket client; per received frame it keeps (received, the frame's server time, the batch's wall time,
+    how many ticks each sample came before the batch's last): the arithmetic waits for the end of the pass, so this
+    process's own work delays the receipt stamps as little as it can (:func:`split_latencies`)."""
     from websockets.asyncio.client import connect
 
     async with connect(f"ws://127.0.0.1:{port}/ws/live", max_size=None,
@@ -64,14 +67,29 @@ async def client(port, token, stop: asyncio.Event, latencies: list, run_id: str,
             except TimeoutError:
                 continue
             now = time.time()
-            for ev in json.loads(msg)["events"]:
+            frame = json.loads(msg)
+            for ev in frame["events"]:
                 if ev["type"] == "samples" and ev.get("wall") and ev.get("run_id") == run_id:
                     k = ev["columns"].index("k")
-                    k_last = ev["rows"][-1][k]
-                    for row in ev["rows"]:
-                        latencies.append(now - (ev["wall"] - (k_last - row[k]) * period))
+                    ks = [row[k] for row in ev["rows"]]
+                    latencies.append((now, frame["sent"], ev["wall"], ks[-1], ks))
                 if ev["type"] == "result" and ev.get("run_id") == run_id:
                     stop.set()
+
+
+def split_latencies(frames: list, period: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per sample, ms: end to end (the sample's wall time in the worker to its receipt), in the server (to the
+    frame that carried it being built: the worker's batch, the pipe, the 10 ms batching) and delivery (the frame
+    built to received: the server's send, the socket and this process's event loop)."""
+    total, server, delivery = [], [], []
+    for now, sent, wall, k_last, ks in frames:
+        born = wall - (k_last - np.asarray(ks, dtype=float)) * period
+        total.append(now - born)
+        server.append(sent - born)
+        delivery.append(np.full(born.size, now - sent))
+    if not total:
+        return np.array([]), np.array([]), np.array([])
+    return tuple(np.concatenate(x) * 1000.0 for x in (total, server, delivery))  # type: ignore[return-value]
 
 
 def run_pass(api: httpx.Client, ids: dict) -> str:
@@ -166,7 +184,7 @@ async def stream_pass(port, token, api, ids, n_clients, seconds, rest_hammer=Fal
         rest_figures = rest.stop() if rest else None
         await asyncio.gather(*tasks, return_exceptions=True)
     run = await asyncio.to_thread(wait_end, api, run_id, 30)
-    return np.asarray(latencies) * 1000.0, run, rest_figures
+    return split_latencies(latencies, period), run, rest_figures
 
 
 def main():
@@ -207,15 +225,18 @@ def main():
                     run = wait_end(api, run_id, args.seconds + 30)
                     lat, rest = np.array([]), None
                 else:
-                    lat, run, rest = asyncio.run(stream_pass(port, token, api, ids, n, args.seconds, hammer,
-                                                             args.period, args.rest_rate, args.rest_connections))
+                    (lat, in_server, delivery), run, rest = asyncio.run(
+                        stream_pass(port, token, api, ids, n, args.seconds, hammer, args.period, args.rest_rate,
+                                    args.rest_connections))
                 tick = run["metrics"]["lateness"]
                 results[label] = tick
                 line = (f"{label:38s} tick lateness p50 {tick['p50_ms']:.4f} p99 {tick['p99_ms']:.4f} "
                         f"max {tick['max_ms']:.3f} ms, overruns {tick['overruns']}")
                 if lat.size:
                     line += (f" | stream latency p50 {pct(lat, 50):.1f} p99 {pct(lat, 99):.1f} max {lat.max():.1f} ms "
-                             f"over {lat.size} samples")
+                             f"over {lat.size} samples (of it in the server p50 {pct(in_server, 50):.1f} p99 "
+                             f"{pct(in_server, 99):.1f} ms, delivery p50 {pct(delivery, 50):.1f} p99 "
+                             f"{pct(delivery, 99):.1f} ms)")
                 if rest:
                     offered = f"{args.rest_rate:g}/s offered" if args.rest_rate > 0 else "flat out"
                     line += (f" | REST run lists ({offered}): {rest['requests']} at {rest['rate']:.0f}/s, "

@@ -46,6 +46,7 @@ from grindforce.cell.simulated import SimulatedCell, SimulatedCellOptions
 from grindforce.control import units
 from grindforce.control.spec import RunSpec
 from grindforce.loop import LoopSupervisor, SafetyLimits
+from grindforce.loop.clock import DEFAULT_SPIN_NS
 
 TARGET_P99_MS = 0.5
 TARGET_MAX_MS = 2.0
@@ -63,6 +64,26 @@ def summary(lateness_ms: np.ndarray, overrun_ms: float) -> dict:
     p50, p99 = np.percentile(a, [50, 99])
     return {"ticks": a.size, "p50": p50, "p99": p99, "max": a.max(), "over_0.5": int(np.sum(a > 0.5)),
             "over_1": int(np.sum(a > 1.0)), "worst": np.sort(a)[-5:][::-1].round(3).tolist(), "over_2": int(np.sum(a > 2.0)), "overruns": int(np.sum(a > overrun_ms))}
+
+
+def steal_s() -> float | None:
+    """The host's steal time of every virtual CPU so far, s (/proc/stat, in USER_HZ ticks; None: not Linux)."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def causes_line(lateness: dict, steal: float | None) -> str:
+    """Why the late ticks were late (the worker's deadline clock attributes every tick over 0.5 ms)."""
+    c = lateness.get("late_causes") or {}
+    return (f"{'':<28} ticks > 0.5 ms late by cause: wait begun late {c.get('entered_late')}, sleep ended after the "
+            f"deadline {c.get('overslept')}, CPU lost while spinning {c.get('stalled_spinning')}; worst oversleep "
+            f"{lateness.get('max_oversleep_ms', float('nan')):.3f} ms (spin margin "
+            f"{DEFAULT_SPIN_NS * 1e-6:g} ms), longest gap in a spin {lateness.get('max_spin_gap_ms', float('nan')):.3f} ms; host steal "
+            f"during the pass {'n/a' if steal is None else f'{steal * 1e3:.0f} ms'}")
 
 
 def naive_baseline(seconds: float, period_s: float = units.SAMPLE_PERIOD) -> np.ndarray:
@@ -134,10 +155,13 @@ def main() -> None:
                                 pm_qos=not args.no_pm_qos, journal_dir=journal_dir) as sup:
                 return sup.hello.get("sched"), sup.run_pass(spec, limits, timeout=args.duration + 60.0, run_id="1")
 
+        steal0 = steal_s()
         sched, record = one_pass()
+        steal1 = steal_s()
         lat = record["samples"]["lateness_ms"]
         s = summary(lat, limits.overrun_ms)
         print(line("loop worker", s, base))
+        print(causes_line(record["lateness"], None if steal0 is None or steal1 is None else steal1 - steal0))
         if args.journal:
             pooled: dict[bool, list] = {False: [lat], True: []}
             with tempfile.TemporaryDirectory() as tmp:

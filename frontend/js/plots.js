@@ -175,13 +175,92 @@ export class LiveBuffers {
   last(c) { const a = this.data[c]; return a.length ? a[a.length - 1] : null; }
 }
 
+// The whole pass at a bounded size, for a plot that shows more samples than it can draw at display rate
+// (10 minutes at 4 ms is 150,000): per bucket of `size` consecutive samples, each channel's minimum and
+// maximum in the order they happened, drawn at the bucket's first and last time (a bucket is narrower than a
+// pixel once the buckets fill the plot, so the drawing is the samples'). When there are more than
+// `maxBuckets`, neighbours merge and `size` doubles: O(1) a sample, amortised. Every extreme is kept: a spike,
+// a trip or a gap of one sample still shows. `t` is the x channel; a null value is a gap (a bucket of gaps
+// only is null).
+export class Envelope {
+  constructor(channels, maxBuckets = 4096) {
+    this.channels = channels.filter((c) => c !== "t");
+    this.maxBuckets = maxBuckets;
+    this.clear();
+  }
+  clear() {
+    this.size = 1; this.count = 0; this.done = []; this.cur = null;
+    // the drawable columns, two points a bucket (the partial last one too), updated in place as samples come
+    // (the same arrays every redraw, as the full-rate buffers are)
+    this.cols = { t: [] };
+    for (const c of this.channels) this.cols[c] = [];
+  }
+  // one channel's extremes of a bucket: [vA, tA, vB, tB] with tA <= tB and {vA, vB} = {min, max}, or null
+  static add(e, v, t) {
+    if (v === null || v === undefined || Number.isNaN(v)) return e;
+    if (e === null) return [v, t, v, t];
+    let lo = e[0] <= e[2] ? [e[0], e[1]] : [e[2], e[3]], hi = e[0] <= e[2] ? [e[2], e[3]] : [e[0], e[1]];
+    if (v < lo[0]) lo = [v, t];
+    if (v > hi[0]) hi = [v, t];
+    return lo[1] <= hi[1] ? [lo[0], lo[1], hi[0], hi[1]] : [hi[0], hi[1], lo[0], lo[1]];
+  }
+  static merge(a, b) {
+    if (a === null) return b;
+    if (b === null) return a;
+    return Envelope.add(Envelope.add(a, b[0], b[1]), b[2], b[3]);
+  }
+  _write(i, b) {  // bucket b's two points at slots 2i, 2i + 1
+    const cols = this.cols;
+    cols.t[2 * i] = b.t0; cols.t[2 * i + 1] = b.t1;
+    for (const c of this.channels) {
+      const e = b.e[c];
+      cols[c][2 * i] = e === null ? null : e[0];
+      cols[c][2 * i + 1] = e === null ? null : e[2];
+    }
+  }
+  push(row) {
+    if (this.cur === null) this.cur = { t0: row.t, t1: row.t, n: 0, e: Object.fromEntries(this.channels.map((c) => [c, null])) };
+    const b = this.cur;
+    b.t1 = row.t; b.n++;
+    for (const c of this.channels) b.e[c] = Envelope.add(b.e[c], row[c], row.t);
+    this.count++;
+    this._write(this.done.length, b);
+    if (b.n >= this.size) {
+      this.done.push(b); this.cur = null;
+      if (this.done.length > this.maxBuckets) this._halve();
+    }
+  }
+  _halve() {
+    const out = [];
+    for (let i = 0; i + 1 < this.done.length; i += 2) {
+      const a = this.done[i], b = this.done[i + 1];
+      out.push({ t0: a.t0, t1: b.t1, n: a.n + b.n, e: Object.fromEntries(this.channels.map((c) => [c, Envelope.merge(a.e[c], b.e[c])])) });
+    }
+    const odd = this.done.length % 2 ? this.done[this.done.length - 1] : null;
+    this.size *= 2;
+    this.done = out;
+    if (odd) this.cur = odd;  // an odd last bucket starts the next, bigger one (cur is null: a bucket just ended)
+    const n = this.done.length + (this.cur ? 1 : 0);
+    for (const k of Object.keys(this.cols)) this.cols[k].length = 2 * n;
+    this.done.forEach((b, i) => this._write(i, b));
+    if (this.cur) this._write(this.done.length, this.cur);
+  }
+  // The drawable columns: {t: [...], channel: [...]}, two points a bucket, the partial last one too.
+  columns() { return this.cols; }
+}
+
 // Live plots: samples go into bounded buffers as they arrive; the plots redraw on the next animation
 // frame when something new came (at display rate, never per sample). `window_s` limits the x span to the
-// last seconds (a strip chart); null shows the whole pass (its expected length when known).
+// last seconds (a strip chart, from the full-rate buffers: 131 s at 4 ms); null shows the whole pass (its
+// expected length when known): every sample while there are at most `drawLimit`, then the pass's envelope
+// (Envelope: its extremes at a bounded size), so a 10-minute pass at 4 ms is drawn whole, at display rate.
 export class LivePlots {
-  constructor(container, panels, channels, { capacity = 32768, height = 150, window_s = null } = {}) {
+  constructor(container, panels, channels, { capacity = 32768, height = 150, window_s = null, drawLimit = 8192 } = {}) {
     this.window_s = window_s;
     this.expected_s = null;
+    this.drawLimit = drawLimit;
+    this.envelope = new Envelope(channels, drawLimit / 2);
+    this.drawn = "samples";  // what the last redraw drew: "samples" or "envelope"
     this.buffers = new LiveBuffers(channels, capacity);
     this.stack = new StackedPlots(container, panels, { height, drag: false, labels: true });
     this.dirty = false;
@@ -203,21 +282,34 @@ export class LivePlots {
   // The x span: the last window_s seconds (filling from the left), or the whole pass as expected.
   xSpan() {
     const t = this.buffers.data.t;
-    const lo = t.length ? t[0] : 0, hi = t.length ? t[t.length - 1] : 0;
+    const first = this.envelope.count > this.buffers.length ? this._first : null;  // the buffers lost the start
+    const lo = first ?? (t.length ? t[0] : 0), hi = t.length ? t[t.length - 1] : 0;
     if (this.window_s) { const a = Math.max(lo, hi - this.window_s); return [a, Math.max(hi, a + this.window_s)]; }
     return [lo, Math.max(hi, this.expected_s || 0, lo + 1)];
   }
+  // Full-rate samples while the pass has at most drawLimit of them, or for a strip chart the buffers cover
+  // (uPlot draws only the samples in the span); else the envelope of the whole pass.
+  _source(min) {
+    const d = this.buffers.data, t = d.t;
+    if (!t.length || this.envelope.count <= this.drawLimit) return d;
+    if (this.window_s && t[0] <= min) return d;
+    return this.envelope.columns();
+  }
   _draw() {
     const [min, max] = this.xSpan();
+    const d = this._source(min);
+    this.drawn = d === this.buffers.data ? "samples" : "envelope";
     for (const p of this.stack.plots) p.batch(() => {
       const i = this.stack.plots.indexOf(p);
-      const d = this.buffers.data;
       p.setData([d.t, ...this.stack.panels[i].series.map((s) => d[s.key])], false);
       p.setScale("x", { min, max });
     });
   }
-  push(row) { this.buffers.push(row); this.stats.samples++; this.dirty = true; }
-  clear() { this.buffers.clear(); this.dirty = true; }
+  push(row) {
+    if (this.envelope.count === 0) this._first = row.t;
+    this.buffers.push(row); this.envelope.push(row); this.stats.samples++; this.dirty = true;
+  }
+  clear() { this.buffers.clear(); this.envelope.clear(); this._first = null; this.dirty = true; }
   setMarkers(m) { this.stack.setMarkers(m); }
   setWindow(s) { this.window_s = s; this.dirty = true; }
   destroy() { this._stopped = true; cancelAnimationFrame(this._raf); this.stack.destroy(); }

@@ -27,6 +27,13 @@ PERIOD_NS = int(round(units.SAMPLE_PERIOD * 1e9))
 """28 ms, the VAL-II ALTER cycle."""
 DEFAULT_SPIN_NS = 1_500_000
 """Sleep until 1.5 ms before the deadline, then spin."""
+ATTRIBUTE_NS = 500_000
+"""A tick more than 0.5 ms late is attributed to a cause (:attr:`DeadlineClock.late_causes`)."""
+LATE_CAUSES = ("entered_late", "overslept", "stalled_spinning")
+"""Why a tick was late: the wait began after the deadline (the previous tick's work, or the thread lost the CPU
+before it), the sleep returned after the deadline (the OS or the hypervisor woke the thread late), or the thread
+lost the CPU while it spun (it was running: an interrupt, another thread of higher priority, or the host
+preempting the virtual CPU)."""
 
 
 class DeadlineClock(TickClock):
@@ -46,12 +53,20 @@ class DeadlineClock(TickClock):
         self.spin_ns = int(spin_ns)
         self.missed = 0
         """Grid points skipped because a tick came more than a period late."""
+        self.late_causes = dict.fromkeys(LATE_CAUSES, 0)
+        """Ticks more than ATTRIBUTE_NS late, by cause (:data:`LATE_CAUSES`)."""
+        self.max_oversleep_ns = 0
+        """The latest a sleep returned after the time it was asked to end, ns (the OS's wake-up latency)."""
+        self.max_spin_gap_ns = 0
+        """The longest gap between two clock reads of a spin, ns (the CPU taken from a running thread)."""
         self._deadline: int | None = None
 
     def start(self) -> None:
         """Anchor the grid: the first tick is one period from now."""
         self._deadline = time.perf_counter_ns() + self.period_ns
         self.missed = 0
+        self.late_causes = dict.fromkeys(LATE_CAUSES, 0)
+        self.max_oversleep_ns = self.max_spin_gap_ns = 0
 
     @property
     def deadline_ns(self) -> int | None:
@@ -63,14 +78,30 @@ class DeadlineClock(TickClock):
             self.start()
         now_ns = time.perf_counter_ns
         deadline: int = self._deadline  # type: ignore[assignment]  # set by start()
-        remaining = deadline - now_ns()
+        entered = now_ns()
+        woke = entered
+        remaining = deadline - entered
         if remaining > self.spin_ns:
             time.sleep((remaining - self.spin_ns) * 1e-9)
+            woke = now_ns()
+            over = woke - (deadline - self.spin_ns)
+            if over > self.max_oversleep_ns:
+                self.max_oversleep_ns = over
+        prev = woke
+        gap = 0
         while True:
             now = now_ns()
+            if now - prev > gap:
+                gap = now - prev
+            prev = now
             if now >= deadline:
                 break
+        if gap > self.max_spin_gap_ns:
+            self.max_spin_gap_ns = gap
         late = now - deadline
+        if late > ATTRIBUTE_NS:
+            cause = "entered_late" if entered >= deadline else "overslept" if woke >= deadline else "stalled_spinning"
+            self.late_causes[cause] += 1
         nxt = deadline + self.period_ns
         if now >= nxt:  # more than a period late: skip the grid points already gone
             skipped = (now - deadline) // self.period_ns
@@ -146,4 +177,5 @@ def lateness_summary(lateness_ms, overrun_ms: float) -> dict:
             "mean_ms": float(a.mean()), "overruns": int(np.count_nonzero(a > overrun_ms))}
 
 
-__all__ = ["DeadlineClock", "FreeRunningClock", "LatenessHistogram", "lateness_summary", "PERIOD_NS"]
+__all__ = ["DeadlineClock", "FreeRunningClock", "LatenessHistogram", "lateness_summary", "PERIOD_NS", "LATE_CAUSES",
+           "ATTRIBUTE_NS"]

@@ -762,6 +762,11 @@ class PassRunner:
         lateness = lateness_summary([row[11] for row in rows], limits.overrun_ms)
         lateness = {k: jsonable(v) for k, v in lateness.items()}
         lateness["missed"] = int(getattr(self.clock, "missed", 0) or 0) if self.clock is not None else 0
+        causes = getattr(self.clock, "late_causes", None)
+        if causes is not None:  # the deadline clock's: why ticks were late (the cell's own clock says nothing)
+            lateness["late_causes"] = dict(causes)
+            lateness["max_oversleep_ms"] = self.clock.max_oversleep_ns * 1e-6  # type: ignore[union-attr]
+            lateness["max_spin_gap_ms"] = self.clock.max_spin_gap_ns * 1e-6  # type: ignore[union-attr]
         ended = None
         if ending is not None and final == S.ABORTED:
             ended = {"tick": ending.tick, "cause": ending.cause, "message": ending.message, "state": ending.state}
