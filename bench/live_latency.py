@@ -16,7 +16,8 @@ client. ``--rest-rate 200`` offers 200 run lists per second (0: one connection a
 the REST client is a process of its own (so the 50 websocket clients of this process do not
 hold its interpreter) with ``--rest-connections`` connections, each paced at its share of the
 rate; it prints the rate it reached and its request latency. ``--only-loaded`` runs only the
-baseline and the pass with every client and the REST client (a 10-minute measurement in 20).
+baseline and the pass with every client and the REST client (a 10-minute measurement in 20),
+``--only-clients`` the baseline and the pass with every client and no REST client.
 
 Figures are printed, never asserted (the machine is shared). Targets: latency p99 < 60 ms;
 tick lateness p99 < 0.5 ms with 50 clients and a busy REST client.
@@ -197,6 +198,8 @@ def main():
     ap.add_argument("--rest-connections", type=int, default=4, help="the REST client's connections sharing the rate")
     ap.add_argument("--only-loaded", action="store_true",
                     help="only the baseline and the pass with every client and the REST client")
+    ap.add_argument("--only-clients", action="store_true",
+                    help="only the baseline and the pass with every client, no REST client (the stream's target)")
     args = ap.parse_args()
     ticks = int(args.seconds / T)  # of the profile's 28 ms: args.seconds at any period
     with tempfile.TemporaryDirectory() as d:
@@ -219,6 +222,8 @@ def main():
                       (f"{args.clients} clients + REST run lists", args.clients, True)]
             if args.only_loaded:
                 passes = [passes[0], passes[-1]]
+            elif args.only_clients:
+                passes = [passes[0], passes[2]]
             for label, n, hammer in passes:
                 if n == 0:
                     run_id = run_pass(api, ids)

@@ -10,9 +10,10 @@ every event of the worker, in order. Each consumer is cheap there:
   (:func:`grindforce.store.journal.replay`), and when the worker dies it ends the run
   faulted with the exit note the worker journaled, if any. Nothing here waits on the database;
 * :class:`LiveHub` moves the event onto the server's event loop, where a
-  broadcaster wakes on it, waits ``interval_s`` (10 ms) for more, packs everything
-  that arrived into one numbered frame (the worker sends a batch every tick, so about
-  36 frames a second in a pass) and puts it in every client's bounded queue; a full queue
+  broadcaster wakes on it, waits ``interval_s`` (2 ms: the events the worker sent
+  together) for more, packs everything that arrived into one numbered frame (the worker
+  sends a batch every tick of a 28 ms cell, every 28 ms of ticks of a faster one, so
+  about 36 frames a second in a pass) and puts it in every client's bounded queue; a full queue
   drops its *oldest* frame, so a slow or stuck client loses frames (and sees the
   gap in the sequence numbers) but never delays another client, the recorder or
   the loop;
@@ -43,7 +44,7 @@ log = logging.getLogger("grindforce.live")
 class LiveHub:
     """Fans the worker's events out to websocket clients, each with its own bounded queue."""
 
-    def __init__(self, queue_frames: int = 200, interval_s: float = 0.01):
+    def __init__(self, queue_frames: int = 200, interval_s: float = 0.002):
         self.queue_frames = queue_frames
         self.interval_s = interval_s
         self.clients: set[asyncio.Queue] = set()
