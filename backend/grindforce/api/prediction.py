@@ -81,8 +81,7 @@ def predict(session, spec: RunSpec, limits: SafetyLimits, settings) -> dict:
                else 0)
     plan, _ = plan_for_pass(spec, limits, retract, period)
     started = time.perf_counter()
-    result = dry_run(spec.at_period(period), model, safety=SafetySupervisor(limits, period),
-                     force_cap=limits.force_cap,
+    result = dry_run(spec, model, safety=SafetySupervisor(limits, period), force_cap=limits.force_cap,
                      contact_force=limits.contact_threshold, contact=plan)
     result.elapsed_s = time.perf_counter() - started
     out = result.to_dict()

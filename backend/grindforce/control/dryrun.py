@@ -498,7 +498,7 @@ def identified_model(*, frf: dict | None, compliance: dict | None, nominal: Plan
     period = float(period)
     # the same span in seconds at a shorter tick, within the plant's 256 taps (1.02 s at 4 ms)
     n_taps = min(256, max(RESPONSE_TAPS, round(RESPONSE_TAPS * units.SAMPLE_PERIOD / period)))
-    delay_s = (nominal.robot_delay if nominal is not None else 4.0 * units.SAMPLE_PERIOD / period) * period
+    delay_s = nominal.robot_delay * period if nominal is not None else 4.0 * units.SAMPLE_PERIOD
     if frf is not None:
         resp = response_from_sysid(frf, period=period, n_taps=n_taps)
         if resp["response_taps"] is not None:
